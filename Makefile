@@ -1,0 +1,44 @@
+# Two commands do everything on a fresh machine: `make reproduce` and `make test`.
+SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -ec
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+# pip's notes about the machine's local indexes are noise; errors still fail the pipe.
+QUIET := 2>&1 | { grep -v "is ignored: it is neither a file nor a directory" || true; }
+
+.PHONY: env reproduce publish test lint unit nbval bench lock
+
+env: $(STAMP)
+
+# (Re)create the environment when it is missing or environment.lock / pyproject.toml changed.
+$(STAMP): environment.lock pyproject.toml
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q -r environment.lock $(QUIET)
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e . $(QUIET)
+	@touch $(STAMP)
+
+reproduce: $(STAMP)
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml
+
+publish: $(STAMP)
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml --publish
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check prefstudy tests benchmarks notebooks
+
+unit: $(STAMP)
+	MPLBACKEND=agg $(PY) -m pytest tests -q
+
+nbval: $(STAMP)
+	MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-cell-timeout=1800 \
+		--sanitize-with tests/nbval_sanitize.cfg notebooks
+
+test: lint unit nbval
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_planning.py
+
+# Regenerate environment.lock from requirements.in (needs uv: pip install uv).
+lock:
+	uv pip compile requirements.in --python-version 3.11 --find-links /opt/wheels --no-header --emit-find-links -o environment.lock

@@ -1,0 +1,139 @@
+"""Artifacts on disk: atomic writes, manifests and staleness.
+
+Each stage (notebook) writes its files under ``<data_root>/<config>/<stage>/`` and then a
+``manifest.json`` naming the config sections and upstream manifests it was produced from
+(their hash is the stage's *input hash*), the package version, and each file's SHA-256. A
+stage is fresh when its manifest exists, every file matches its hash, and its input hash
+equals the one the current config and upstream artifacts give.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ArtifactError
+
+DATA_ROOT_ENV = "PREFSTUDY_DATA"
+FIGURES_ROOT_ENV = "PREFSTUDY_FIGURES"
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file and a rename."""
+    _atomic_write(path, data)
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    _atomic_write(path, text.encode())
+
+
+def atomic_write_json(path: Path, data: Any) -> None:
+    _atomic_write(path, (json.dumps(data, indent=1, sort_keys=True) + "\n").encode())
+
+
+def atomic_save_npz(path: Path, **arrays: np.ndarray) -> None:
+    """Save arrays uncompressed (so they can be memory-mapped), atomically and byte-stable."""
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    _atomic_write(path, buffer.getvalue())
+
+
+def load_npz(path: Path, mmap: bool = True) -> dict[str, np.ndarray]:
+    """Load an ``.npz`` written by :func:`atomic_save_npz`; arrays are memory-mapped.
+
+    Raises:
+        ArtifactError: when the file is missing or not a valid archive.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ArtifactError(f"{path}: artifact missing; run the stage that writes it (python -m prefstudy run --config ...)")
+    try:
+        with np.load(path, mmap_mode="r" if mmap else None) as archive:
+            return {key: archive[key] for key in archive.files}
+    except (ValueError, OSError, EOFError) as error:
+        raise ArtifactError(f"{path}: not a valid .npz archive ({error}); delete it and rerun its stage") from None
+
+
+def file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def data_root() -> Path:
+    return Path(os.environ.get(DATA_ROOT_ENV, "data"))
+
+
+def figures_root() -> Path:
+    return Path(os.environ.get(FIGURES_ROOT_ENV, "figures"))
+
+
+def stage_dir(config_name: str, stage: str) -> Path:
+    return data_root() / config_name / stage
+
+
+def read_manifest(config_name: str, stage: str) -> dict[str, Any] | None:
+    path = stage_dir(config_name, stage) / "manifest.json"
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+
+
+def write_manifest(config_name: str, stage: str, input_hash: str, inputs: dict[str, Any], files: list[str], summary: dict[str, Any]) -> dict[str, Any]:
+    """Record a finished stage: its inputs, the hash of each file, and a summary of values."""
+    from . import __version__
+
+    folder = stage_dir(config_name, stage)
+    hashes = {}
+    for name in files:
+        if not (folder / name).is_file():
+            raise ArtifactError(f"{folder / name}: the stage finished without writing this file")
+        hashes[name] = file_sha256(folder / name)
+    content = hashlib.sha256(json.dumps(hashes, sort_keys=True).encode()).hexdigest()
+    manifest = {
+        "stage": stage,
+        "package_version": __version__,
+        "input_hash": input_hash,
+        "inputs": inputs,
+        "files": hashes,
+        "content_hash": content,
+        "summary": summary,
+    }
+    atomic_write_json(folder / "manifest.json", manifest)
+    return manifest
+
+
+def manifest_is_fresh(config_name: str, stage: str, input_hash: str) -> bool:
+    manifest = read_manifest(config_name, stage)
+    if manifest is None or manifest.get("input_hash") != input_hash:
+        return False
+    folder = stage_dir(config_name, stage)
+    for name, digest in manifest.get("files", {}).items():
+        if not (folder / name).is_file() or file_sha256(folder / name) != digest:
+            return False
+    return True

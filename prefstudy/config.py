@@ -1,0 +1,213 @@
+"""Study configuration: YAML files loaded into typed, frozen dataclasses.
+
+Every key is checked: an unknown key, a wrong type or an out-of-range value raises
+:class:`~prefstudy.errors.ConfigError` with one line naming the file, the key and what is
+allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+from .features import FEATURES
+from .kitchen import RECEPTACLES
+
+
+def _range(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False, choices: tuple = ()) -> dict:
+    return {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
+
+
+@dataclass(frozen=True)
+class EpisodesConfig:
+    """Problem instances: ``count`` seeded random sets of initially open receptacles, or an
+    explicit list (``initially_open``, one list per episode)."""
+
+    count: int = field(default=4, metadata=_range(1, 32))
+    seed: int = field(default=0, metadata=_range(0))
+    initially_open: tuple[tuple[str, ...], ...] | None = None
+
+
+@dataclass(frozen=True)
+class SubPreferenceConfig:
+    """One sub-preference: the feature it weighs and the weight of each value."""
+
+    feature: str = field(metadata=_range(choices=tuple(FEATURES)))
+    values: dict[str, float] = field(default_factory=dict)
+
+
+def _default_preferences() -> dict[str, SubPreferenceConfig]:
+    return {
+        "receptacle_final_state": SubPreferenceConfig(
+            "receptacles_open", {"closed": 1.0, "open": -1.0, "no_preference": 0.0}
+        ),
+        "receptacles_operated": SubPreferenceConfig(
+            "receptacles_operated", {"fewer": 1.0, "more": -1.0, "no_preference": 0.0}
+        ),
+        "subtask_order": SubPreferenceConfig(
+            "fruit_before_bowl", {"bowl_first": 1.0, "fruit_first": -1.0, "no_preference": 0.0}
+        ),
+    }
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The planner and how its problems are weighted.
+
+    ``preference_weight`` converts one unit of preference cost into metres of travel; it is
+    large enough that plans are ordered by preference cost first, then by distance.
+    ``cost_scale`` is the planner's integer cost units per metre. Symbolic search walks the
+    cost layers one by one, so larger scales cost planning time.
+    """
+
+    name: str = field(default="symk", metadata=_range(choices=("symk",)))
+    top_k: int = field(default=4, metadata=_range(1, 1000))
+    timeout_s: float = field(default=60.0, metadata=_range(0, lo_open=True))
+    workers: int = field(default=2, metadata=_range(1, 64))
+    preference_weight: float = field(default=20.0, metadata=_range(0, lo_open=True))
+    cost_scale: int = field(default=2, metadata=_range(1, 100))
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """A whole study. ``name`` is the config file's stem; artifacts go to ``data/<name>/``."""
+
+    name: str
+    seed: int = field(default=0, metadata=_range(0))
+    episodes: EpisodesConfig = field(default_factory=EpisodesConfig)
+    preferences: dict[str, SubPreferenceConfig] = field(default_factory=_default_preferences)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+
+    def section(self, name: str) -> dict[str, Any]:
+        """A section as plain data (for manifests)."""
+        return to_plain(getattr(self, name))
+
+
+def to_plain(value: Any) -> Any:
+    """Dataclasses, tuples and dicts as JSON-ready plain data."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {k: to_plain(v) for k, v in value.items()}
+    if isinstance(value, (tuple, list)):
+        return [to_plain(v) for v in value]
+    return value
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin in (types.UnionType, typing.Union):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        return "a list"
+    if origin is dict:
+        return "a mapping"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    return "null" if tp is type(None) else getattr(tp, "__name__", str(tp))
+
+
+def _convert(tp: Any, value: Any, key: str, file: str) -> Any:
+    def fail(what: str) -> typing.NoReturn:
+        raise ConfigError(f"{file}: key '{key}': {what}")
+
+    origin = typing.get_origin(tp)
+    if origin in (types.UnionType, typing.Union):
+        if value is None and type(None) in typing.get_args(tp):
+            return None
+        (inner,) = [a for a in typing.get_args(tp) if a is not type(None)]
+        return _convert(inner, value, key, file)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            fail(f"expected a mapping, got {value!r}")
+        return _build(tp, value, file, key + ".")
+    if origin is dict:
+        if not isinstance(value, dict):
+            fail(f"expected a mapping, got {value!r}")
+        _, vtype = typing.get_args(tp)
+        return {str(k): _convert(vtype, v, f"{key}.{k}", file) for k, v in value.items()}
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            fail(f"expected a list, got {value!r}")
+        (inner, *_rest) = typing.get_args(tp)
+        return tuple(_convert(inner, v, f"{key}[{i}]", file) for i, v in enumerate(value))
+    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    if tp in (int, str, bool) and type(value) is tp:
+        return value
+    fail(f"expected {_type_name(tp)}, got {value!r}")
+
+
+def _check_range(spec: dict, value: Any, key: str, file: str) -> None:
+    if not spec or value is None:
+        return
+    lo, hi, choices = spec["lo"], spec["hi"], spec["choices"]
+    if choices and value not in choices:
+        raise ConfigError(f"{file}: key '{key}': {value!r} is not one of {', '.join(map(str, choices))}")
+    if lo is not None and (value <= lo if spec["lo_open"] else value < lo):
+        raise ConfigError(f"{file}: key '{key}': {value!r} must be {'>' if spec['lo_open'] else '>='} {lo}")
+    if hi is not None and value > hi:
+        raise ConfigError(f"{file}: key '{key}': {value!r} must be <= {hi}")
+
+
+def _build(cls: type, data: dict, file: str, prefix: str = "") -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            allowed = ", ".join(k for k in fields if not (k == "name" and cls is StudyConfig))
+            raise ConfigError(f"{file}: unknown key '{prefix}{key}'; allowed keys: {allowed}")
+    kwargs = {}
+    for name, f in fields.items():
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{file}: missing key '{prefix}{name}'")
+            continue
+        value = _convert(hints[name], data[name], prefix + name, file)
+        _check_range(dict(f.metadata), value, prefix + name, file)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def _validate(config: StudyConfig, file: str) -> None:
+    for name, sub in config.preferences.items():
+        if not sub.values:
+            raise ConfigError(f"{file}: key 'preferences.{name}.values': give at least one value")
+        for value, weight in sub.values.items():
+            if not -1.0 <= weight <= 1.0:
+                raise ConfigError(f"{file}: key 'preferences.{name}.values.{value}': weight {weight} must lie in [-1, 1]")
+    for i, subset in enumerate(config.episodes.initially_open or ()):
+        for r in subset:
+            if r not in RECEPTACLES:
+                raise ConfigError(
+                    f"{file}: key 'episodes.initially_open[{i}]': unknown receptacle {r!r}; allowed: {', '.join(RECEPTACLES)}"
+                )
+
+
+def load_config(path: str | Path) -> StudyConfig:
+    """Load and validate a study config.
+
+    Raises:
+        ConfigError: for a missing file, bad YAML, unknown keys, wrong types or ranges.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: config file not found; pass an existing file such as configs/smoke.yaml")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of sections at the top level")
+    if "name" in data:
+        raise ConfigError(f"{path}: unknown key 'name'; the study's name is the file's stem ({path.stem})")
+    config = _build(StudyConfig, {**data, "name": path.stem}, str(path))
+    _validate(config, str(path))
+    return config

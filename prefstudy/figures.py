@@ -1,0 +1,114 @@
+"""Figures: the kitchen storyboard a user is shown in a query, and pool statistics.
+
+Plot functions take data and return a matplotlib Figure; :func:`save_figure` writes it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
+
+from .artifacts import atomic_write_bytes
+from .kitchen import GOALS, POSITIONS, RECEPTACLES, START, habitat_name, is_fridge
+from .trajectory import Trajectory
+
+SKILL_LETTER = {"pick": "P", "place": "L", "open": "O", "close": "C"}
+
+
+def save_figure(fig: Figure, path: Path) -> None:
+    """Save a figure atomically (PNG, or PDF by suffix), with fixed metadata for stable bytes."""
+    import io
+
+    buffer = io.BytesIO()
+    fmt = Path(path).suffix.lstrip(".")
+    metadata = {"Software": None} if fmt == "png" else {"Creator": None, "Producer": None, "CreationDate": None}
+    fig.savefig(buffer, format=fmt, dpi=110, bbox_inches="tight", metadata=metadata)
+    atomic_write_bytes(Path(path), buffer.getvalue())
+
+
+def _final_open(trajectory: Trajectory, receptacle: str) -> bool:
+    fact = f"{'opened_fridge' if is_fridge(receptacle) else 'opened_cab'}({receptacle})"
+    return fact in trajectory.steps[-1].state
+
+
+def draw_storyboard(ax: plt.Axes, trajectory: Trajectory, title: str = "") -> None:
+    """Top-down kitchen: receptacles drawn open (hatched) or closed at the end, the robot's
+    path, and numbered markers for each skill (P pick, L place, O open, C close)."""
+    table = Rectangle((0.95, 0.15), 0.95, 0.8, color="#d9c3a5", zorder=0)
+    ax.add_patch(table)
+    ax.text(1.42, 0.05, "table", ha="center", va="top", fontsize=7)
+    ax.add_patch(Rectangle((-1.55, 3.5), 2.15, 0.25, color="#bbbbbb", zorder=0))
+    for r in RECEPTACLES:
+        x, y = POSITIONS[r]
+        w, h = (0.5, 0.6) if is_fridge(r) else (0.45, 0.2)
+        opened = _final_open(trajectory, r)
+        ax.add_patch(Rectangle((x - w / 2, y - h / 2 + (0.2 if is_fridge(r) else 0.1)), w, h,
+                               facecolor="#fbe3b0" if opened else "#7fa7c9", edgecolor="k",
+                               hatch="//" if opened else None, zorder=1))
+        label = "fridge" if is_fridge(r) else r.replace("cab_push_point_", "d")
+        ax.text(x, y + (0.6 if is_fridge(r) else 0.32), f"{label}\n{'open' if opened else 'closed'}", ha="center", fontsize=6)
+    for g in GOALS:
+        ax.plot(*POSITIONS[g], marker="x", color="k", ms=5)
+    path = [POSITIONS[START]]
+    markers = []
+    here = START
+    for i, step in enumerate(trajectory.steps, 1):
+        name, args = step.action
+        if name.startswith("nav"):
+            here = args[0]
+            path.append(POSITIONS[here])
+        else:
+            markers.append((i, SKILL_LETTER[name.split("_")[0]], POSITIONS[here]))
+    xy = np.array(path)
+    ax.plot(xy[:, 0], xy[:, 1], "-", color="#c0392b", lw=1.2, zorder=2)
+    ax.plot(*POSITIONS[START], "o", color="#c0392b", ms=6, zorder=3)
+    counts: dict[tuple[float, float], int] = {}
+    for i, letter, (x, y) in markers:
+        n = counts.get((x, y), 0)
+        counts[(x, y)] = n + 1
+        ax.text(x + 0.16 * (n % 4) - 0.24, y - 0.28 - 0.2 * (n // 4), f"{i}{letter}", fontsize=6, ha="center",
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "#c0392b", "lw": 0.6}, zorder=4)
+    ax.set_xlim(-2.7, 2.1)
+    ax.set_ylim(-0.2, 4.2)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    order = [a[1][0] for a in trajectory.actions if a[0] == "place"]
+    ax.set_title(title + ("\n" if title else "") + f"{len(trajectory)} skills, places: " +
+                 " then ".join(habitat_name(o).split("_")[0] for o in order), fontsize=7)
+
+
+def storyboard_figure(trajectories: list[Trajectory], titles: list[str]) -> Figure:
+    """One storyboard panel per trajectory."""
+    n = len(trajectories)
+    cols = min(n, 3)
+    rows = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 3.2 * rows), squeeze=False)
+    for ax, trajectory, title in zip(axes.flat, trajectories, titles):
+        draw_storyboard(ax, trajectory, title)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.tight_layout()
+    return fig
+
+
+def pool_histograms(lengths: np.ndarray, costs: np.ndarray, episodes: np.ndarray) -> Figure:
+    """Histograms of trajectory length (skills) and path cost, by episode.
+
+    Args:
+        lengths: shape (T,). costs: shape (T,). episodes: shape (T,), episode names.
+    """
+    import seaborn as sns
+
+    frame = pd.DataFrame({"skills": lengths, "path cost": costs, "episode": episodes})
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3))
+    sns.histplot(frame, x="skills", hue="episode", multiple="stack", discrete=True, ax=axes[0])
+    sns.histplot(frame, x="path cost", hue="episode", multiple="stack", bins=20, ax=axes[1])
+    fig.tight_layout()
+    return fig
+

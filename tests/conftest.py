@@ -1,0 +1,43 @@
+from pathlib import Path
+
+import pytest
+
+from prefstudy.config import load_config
+
+ROOT = Path(__file__).resolve().parent.parent
+
+TINY = """
+seed: 0
+episodes:
+  count: 1
+preferences:
+  subtask_order:
+    feature: fruit_before_bowl
+    values: {bowl_first: 1.0, fruit_first: -1.0}
+planner:
+  top_k: 2
+  workers: 2
+"""
+
+
+@pytest.fixture
+def isolated(tmp_path, monkeypatch):
+    """Artifacts and figures go under tmp_path."""
+    monkeypatch.setenv("PREFSTUDY_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("PREFSTUDY_FIGURES", str(tmp_path / "figures"))
+    return tmp_path
+
+
+@pytest.fixture
+def write_config(tmp_path):
+    def write(text: str, name: str = "cfg") -> Path:
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(text)
+        return path
+
+    return write
+
+
+@pytest.fixture
+def tiny_config(write_config):
+    return load_config(write_config(TINY, "tiny"))

@@ -1,0 +1,78 @@
+"""The whole chain on configs/smoke.yaml through papermill, into a temporary folder."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from prefstudy.artifacts import read_manifest
+from prefstudy.config import load_config
+from prefstudy.errors import ArtifactError
+from prefstudy.runner import publishable
+from prefstudy.stages import STAGES, Stage, is_fresh
+from tests.conftest import ROOT
+
+
+def run_chain(tmp, *extra):
+    env = {**os.environ, "PREFSTUDY_DATA": str(tmp / "data"), "PREFSTUDY_FIGURES": str(tmp / "figures"), "MPLBACKEND": "agg"}
+    return subprocess.run(
+        [sys.executable, "-m", "prefstudy", "run", "--config", "configs/smoke.yaml", "--runs-dir", str(tmp / "runs"), *extra],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=1500,
+    )
+
+
+@pytest.fixture(scope="module")
+def smoke_chain(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("chain")
+    first = run_chain(tmp)
+    assert first.returncode == 0, first.stderr[-3000:]
+    return tmp, first
+
+
+def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
+    tmp, _ = smoke_chain
+    monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))
+    config = load_config(ROOT / "configs/smoke.yaml")
+    for spec in STAGES:
+        assert (tmp / "runs/smoke" / spec.notebook).is_file()
+        assert is_fresh(config, spec.id)
+    domain = read_manifest("smoke", "01_pddl_domain")["summary"]
+    assert domain == {"episodes": 1, "preferences": 27, "pddl_files": 85, "habitat_solution_skills": 11}
+    pool = read_manifest("smoke", "02_trajectory_pool")["summary"]
+    assert pool["problems"] == 28 and pool["trajectories"] >= 10
+    assert (tmp / "figures/smoke/storyboard.png").stat().st_size > 10_000
+    assert not list((ROOT / "notebooks").glob("*.ipynb.tmp*"))
+
+
+def test_second_run_skips_fresh_stages_and_force_reruns(smoke_chain):
+    tmp, _ = smoke_chain
+    again = run_chain(tmp, "--to", "01")
+    assert again.returncode == 0 and "01] pddl_domain: up to date, skipped" in again.stdout
+    forced = run_chain(tmp, "--to", "01", "--force")
+    assert forced.returncode == 0 and "01] pddl_domain: done" in forced.stdout
+
+
+def test_bad_stage_range_is_one_line(smoke_chain):
+    tmp, _ = smoke_chain
+    bad = run_chain(tmp, "--from", "09")
+    assert bad.returncode == 2 and "--from 09: no such stage" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_published_notebook_has_no_papermill_metadata(smoke_chain):
+    tmp, _ = smoke_chain
+    executed = json.loads((tmp / "runs/smoke/01_pddl_domain.ipynb").read_text())
+    assert "papermill" in executed["metadata"]
+    clean = publishable(executed)
+    assert "papermill" not in clean["metadata"]
+    assert all("papermill" not in c["metadata"] for c in clean["cells"])
+    assert not any("injected-parameters" in c["metadata"].get("tags", []) for c in clean["cells"])
+    counts = [c["execution_count"] for c in clean["cells"] if c["cell_type"] == "code"]
+    assert counts == list(range(1, len(counts) + 1))
+
+
+def test_stage_refuses_to_start_without_upstream(isolated):
+    config = load_config(ROOT / "configs/smoke.yaml")
+    with pytest.raises(ArtifactError, match="run stage 01_pddl_domain first"):
+        Stage.open(config, "02_trajectory_pool")

@@ -1,0 +1,55 @@
+import subprocess
+import sys
+
+import pytest
+
+from prefstudy.config import load_config
+from prefstudy.errors import ConfigError
+from tests.conftest import ROOT
+
+
+def test_shipped_configs_load():
+    for name in ("smoke", "default", "paper"):
+        config = load_config(ROOT / "configs" / f"{name}.yaml")
+        assert config.name == name
+        assert len(config.preferences) == 3
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("planner:\n  top_kk: 3\n", "unknown key 'planner.top_kk'; allowed keys: name, top_k"),
+        ("bogus: 1\n", "unknown key 'bogus'"),
+        ("planner:\n  top_k: three\n", "key 'planner.top_k': expected int, got 'three'"),
+        ("planner:\n  top_k: 0\n", "key 'planner.top_k': 0 must be >= 1"),
+        ("planner:\n  timeout_s: 0\n", "key 'planner.timeout_s': 0.0 must be > 0"),
+        ("planner:\n  name: optic\n", "key 'planner.name': 'optic' is not one of symk"),
+        ("episodes:\n  initially_open: [[cab_push_point_9]]\n", "unknown receptacle 'cab_push_point_9'"),
+        ("preferences:\n  x:\n    feature: nope\n    values: {a: 1.0}\n", "'nope' is not one of receptacles_open"),
+        ("preferences:\n  x:\n    feature: receptacles_open\n    values: {a: 2.0}\n", "must lie in [-1, 1]"),
+        ("planner: [1, 2]\n", "key 'planner': expected a mapping"),
+        ("name: other\n", "unknown key 'name'"),
+        ("planner: {top_k: [\n", "not valid YAML"),
+    ],
+)
+def test_bad_config_names_file_and_key(write_config, text, message):
+    path = write_config(text)
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert str(path) in str(info.value)
+    assert message in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_missing_config_file(tmp_path):
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config(tmp_path / "nope.yaml")
+
+
+def test_cli_reports_one_line_without_traceback(write_config):
+    path = write_config("planner:\n  top_k: -1\n")
+    run = subprocess.run([sys.executable, "-m", "prefstudy", "run", "--config", str(path)],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 2
+    assert run.stderr.strip().count("\n") == 0
+    assert "planner.top_k" in run.stderr and "Traceback" not in run.stderr

@@ -1,0 +1,140 @@
+import json
+import math
+
+import pytest
+
+from prefstudy.compile import planning_task, study_episodes
+from prefstudy.errors import PlanningError
+from prefstudy.kitchen import Episode, habitat_solution
+from prefstudy.planner import SymKPlanner, parse_plan, solve_all, task_hash
+from prefstudy.pool import assemble_pool, load_pool, plan_pool, save_pool
+from prefstudy.preferences import preference_space
+from prefstudy.trajectory import (
+    ground_for_pddl,
+    read_trajectory_json,
+    replay,
+    to_habitat_vocabulary,
+    trajectory_features,
+    write_trajectory_json,
+)
+from prefstudy.validate import UPValidator
+
+
+def tasks_for(config):
+    space = preference_space(config)
+    return [planning_task(e, space, p, config.planner) for e in study_episodes(config) for p in range(-1, space.size)]
+
+
+def test_classical_pddl_parses_and_habitat_solution_validates(tiny_config):
+    space = preference_space(tiny_config)
+    episode = Episode("e", ())
+    for p in (-1, 0, 1):
+        task = planning_task(episode, space, p, tiny_config.planner)
+        UPValidator(task.domain, task.problem, "t")  # parses
+    base = planning_task(episode, space, -1, tiny_config.planner)
+    validator = UPValidator(base.domain, base.problem, "base")
+    grounded = ground_for_pddl(episode, habitat_solution())
+    validator.validate(grounded)
+    broken = (grounded[2], *grounded[:2], *grounded[3:])  # pick before opening the drawer
+    with pytest.raises(PlanningError, match="invalid by unified-planning"):
+        validator.validate(broken, "broken plan")
+
+
+def test_malformed_pddl_is_a_clear_error(tiny_config):
+    task = planning_task(Episode("e", ()), preference_space(tiny_config), -1, tiny_config.planner)
+    with pytest.raises(PlanningError, match="bad.pddl: unified-planning cannot parse"):
+        UPValidator(task.domain.replace("(:action pick", "(:action pick (", 1), task.problem, "bad.pddl")
+    broken = type(task)(task.episode, -1, task.domain[:-40], task.problem)
+    result = SymKPlanner().solve(broken, 1, 60)
+    assert result.error and not result.plans
+
+
+def test_unreachable_goal_is_reported_by_the_planner(tiny_config):
+    task = planning_task(Episode("e", ()), preference_space(tiny_config), -1, tiny_config.planner)
+    # a goal no action can reach: the bowl at the fruit's target and the fruit at the bowl's
+    impossible = task.problem.replace("(at bowl_target_0 target_bowl_target_0)", "(in bowl_target_0 fridge_push_point)")
+    result = SymKPlanner().solve(type(task)(task.episode, -1, task.domain, impossible), 1, 60)
+    assert result.error and "unsolvable" in result.error
+
+
+def test_compiled_cost_is_path_cost_plus_preference_cost(tiny_config):
+    """Planner cost = scaled path cost + W * scale * (cost_V(plan) + 1) for the order preference."""
+    space = preference_space(tiny_config)
+    episode = Episode("e", ())
+    planner = tiny_config.planner
+    for p in (0, 1):
+        task = planning_task(episode, space, p, planner)
+        result = SymKPlanner().solve(task, 2, 60)
+        for plan, cost in zip(result.plans, result.costs):
+            trajectory = replay(episode, to_habitat_vocabulary(plan))
+            path = sum(math.ceil(planner.cost_scale * s.cost - 1e-9) for s in trajectory.steps)
+            feature = trajectory_features(trajectory)["fruit_before_bowl"]
+            preference_cost = space.weights[p, 0] * feature
+            assert cost == path + round(planner.preference_weight * planner.cost_scale * (preference_cost + 1))
+        first = replay(episode, to_habitat_vocabulary(result.plans[0]))
+        places = [a[1][0] for a in first.actions if a[0] == "place"]
+        assert places[0] == ("bowl_target_0" if p == 0 else "fruit_target_1")
+
+
+def test_pool_is_deterministic_distinct_and_valid(tiny_config, tmp_path):
+    tasks = tasks_for(tiny_config)
+    pool = plan_pool(tasks, tiny_config, cache_dir=None, show_progress=False)
+    again = plan_pool(tasks, tiny_config, cache_dir=tmp_path / "cache", show_progress=False)
+    save_pool(tmp_path / "a.json", pool)
+    save_pool(tmp_path / "b.json", again)
+    assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
+    assert len({t.actions for t in pool.trajectories}) == len(pool) >= 3
+    for t in pool.trajectories:
+        replay(pool.episodes[0], t.actions)
+    assert load_pool(tmp_path / "a.json").trajectories == pool.trajectories
+    # each preference's first plan is the pool's best under that preference
+    space = preference_space(tiny_config)
+    costs = pool.feature_matrix(space) @ space.weights.T
+    for p, t in enumerate(pool.optimal[0]):
+        assert costs[t, p] == pytest.approx(costs[:, p].min())
+
+
+def test_corrupted_cached_plan_names_episode_plan_and_step(tiny_config, tmp_path):
+    tasks = tasks_for(tiny_config)
+    cache = tmp_path / "cache"
+    plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
+    path = cache / f"{task_hash(tasks[1], tiny_config.planner.top_k, 'symk')}.json"
+    data = json.loads(path.read_text())
+    plan = data["plans"][0]
+    pick = next(i for i, (name, _) in enumerate(plan) if name == "pick")
+    data["plans"][0] = plan[:pick - 2] + plan[pick:]  # drop the navigation and the opening
+    path.write_text(json.dumps(data))
+    with pytest.raises(PlanningError, match=r"episode ep00, ep00/p00 plan 1, step \d+ pick"):
+        plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
+
+
+def test_planner_failure_is_reported_after_the_rest_ran(tiny_config, tmp_path):
+    tasks = tasks_for(tiny_config)
+    tasks[2] = type(tasks[2])(tasks[2].episode, 1, tasks[2].domain, tasks[2].problem.replace("(:goal", "(:goal (and (in bowl_target_0 fridge_push_point))"))
+    results = solve_all(tasks, SymKPlanner(), 1, 60, 2, tmp_path)
+    assert [bool(r.error) for r in results] == [False, False, True]
+    assert len(list(tmp_path.glob("*.json"))) == 2  # the good plans are kept
+    with pytest.raises(PlanningError, match="1 of 3 planner runs failed"):
+        plan_pool(tasks, tiny_config, cache_dir=tmp_path, show_progress=False)
+    with pytest.raises(PlanningError):
+        assemble_pool(tasks[1:], results[1:])  # no base task to validate against
+
+
+def test_plan_parsing_and_trajectory_json(tmp_path):
+    actions, cost = parse_plan("(nav a b robot_0)\n(pick x y robot_0)\n; cost = 12 (general cost)\n")
+    assert actions == (("nav", ("a", "b", "robot_0")), ("pick", ("x", "y", "robot_0"))) and cost == 12
+    with pytest.raises(ValueError, match="line 1"):
+        parse_plan("nav a b\n")
+    episode = Episode("e", ())
+    trajectory = replay(episode, habitat_solution())
+    write_trajectory_json(tmp_path / "t.json", trajectory)
+    data = json.loads((tmp_path / "t.json").read_text())
+    assert data[0]["action"] == ["nav_to_receptacle", ["cab_push_point_5", "bowl_target|0", "robot_0"]]
+    assert read_trajectory_json(tmp_path / "t.json", episode) == trajectory
+    data[3]["action"][0] = "place"
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    with pytest.raises(PlanningError, match="step 4 place"):
+        read_trajectory_json(tmp_path / "bad.json", episode)
+    (tmp_path / "worse.json").write_text("{")
+    with pytest.raises(Exception, match="worse.json: not valid JSON"):
+        read_trajectory_json(tmp_path / "worse.json", episode)
