@@ -32,7 +32,7 @@ unit: $(STAMP)
 
 nbval: $(STAMP)
 	MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-cell-timeout=1800 \
-		--sanitize-with tests/nbval_sanitize.cfg notebooks
+		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks
 
 test: lint unit nbval
 

@@ -6,3 +6,5 @@ episodes:
 planner:
   top_k: 8
   workers: 2
+dataset:
+  examples: 2627664

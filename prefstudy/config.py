@@ -76,6 +76,31 @@ class PlannerConfig:
 
 
 @dataclass(frozen=True)
+class UsersConfig:
+    """Simulated users: the noisy-rational betas (the paper's 10, 1, 0.5; the noise-free user
+    is always simulated too) and the indifference margin ``tau`` of the choice model."""
+
+    betas: tuple[float, ...] = (10.0, 1.0, 0.5)
+    tau: float = field(default=0.1, metadata=_range(0))
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """The dataset D: about ``examples`` examples (M) of ``queries`` queries (L) each.
+
+    ``split``: ``pairs_and_preferences`` (the paper: neither trajectory pairs nor user
+    preferences repeat across train/val/test) or ``pairs`` (every preference in every split).
+    ``replicates``: noisy replicates per (sequence, preference).
+    """
+
+    examples: int = field(default=30_000, metadata=_range(3, 100_000_000))
+    queries: int = field(default=10, metadata=_range(1, 30))
+    split: str = field(default="pairs_and_preferences", metadata=_range(choices=("pairs_and_preferences", "pairs")))
+    fractions: tuple[float, ...] = (0.6, 0.2, 0.2)
+    replicates: int = field(default=1, metadata=_range(1, 100))
+
+
+@dataclass(frozen=True)
 class StudyConfig:
     """A whole study. ``name`` is the config file's stem; artifacts go to ``data/<name>/``."""
 
@@ -84,6 +109,8 @@ class StudyConfig:
     episodes: EpisodesConfig = field(default_factory=EpisodesConfig)
     preferences: dict[str, SubPreferenceConfig] = field(default_factory=_default_preferences)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    users: UsersConfig = field(default_factory=UsersConfig)
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
 
     def section(self, name: str) -> dict[str, Any]:
         """A section as plain data (for manifests)."""
@@ -183,6 +210,12 @@ def _validate(config: StudyConfig, file: str) -> None:
         for value, weight in sub.values.items():
             if not -1.0 <= weight <= 1.0:
                 raise ConfigError(f"{file}: key 'preferences.{name}.values.{value}': weight {weight} must lie in [-1, 1]")
+    for i, beta in enumerate(config.users.betas):
+        if not beta > 0:
+            raise ConfigError(f"{file}: key 'users.betas[{i}]': beta {beta} must be > 0 (the noise-free user is always included)")
+    fractions = config.dataset.fractions
+    if len(fractions) != 3 or any(f <= 0 for f in fractions) or abs(sum(fractions) - 1) > 1e-9:
+        raise ConfigError(f"{file}: key 'dataset.fractions': give three positive fractions (train, val, test) summing to 1")
     for i, subset in enumerate(config.episodes.initially_open or ()):
         for r in subset:
             if r not in RECEPTACLES:

@@ -112,3 +112,32 @@ def pool_histograms(lengths: np.ndarray, costs: np.ndarray, episodes: np.ndarray
     fig.tight_layout()
     return fig
 
+
+
+def query_figure(trajectory_a: Trajectory, trajectory_b: Trajectory, title: str) -> Figure:
+    """A query as a user sees it: two storyboards side by side, "which would you prefer?"."""
+    fig, axes = plt.subplots(1, 2, figsize=(6.6, 3.3))
+    draw_storyboard(axes[0], trajectory_a, "A")
+    draw_storyboard(axes[1], trajectory_b, "B")
+    fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def choice_probability_figure(betas: tuple[float, ...], tau: float) -> Figure:
+    """P(a), P(b), P(no preference) against cost_b - cost_a, one panel per beta (and noise-free)."""
+    from .users import CHOICE_NAMES, choice_probabilities
+
+    diff = np.linspace(-2.5, 2.5, 501)
+    levels = (None, *betas)
+    fig, axes = plt.subplots(1, len(levels), figsize=(2.6 * len(levels), 2.4), sharey=True)
+    for ax, beta in zip(np.atleast_1d(axes), levels):
+        probs = choice_probabilities(np.zeros_like(diff), diff, beta, tau)
+        for k, name in enumerate(CHOICE_NAMES):
+            ax.plot(diff, probs[:, k], label=name)
+        ax.set_title("noise-free" if beta is None else f"β = {beta:g}", fontsize=9)
+        ax.set_xlabel("cost(b) − cost(a)")
+    np.atleast_1d(axes)[0].set_ylabel("probability")
+    np.atleast_1d(axes)[-1].legend(fontsize=7)
+    fig.tight_layout()
+    return fig

@@ -196,3 +196,13 @@ def export_examples(folder: Path, pool: TrajectoryPool) -> list[str]:
             write_trajectory_json(folder / name, pool.trajectories[i])
             names.append(name)
     return names
+
+
+def cost_table(pool: TrajectoryPool, space: PreferenceSpace, trajectory_ids: list[int], preference_ids: list[int]) -> pd.DataFrame:
+    """Features and costs of a few trajectories under a few preferences."""
+    features = pool.feature_matrix(space)[trajectory_ids]
+    costs = features @ space.weights[preference_ids].T
+    frame = pd.DataFrame(features, columns=list(space.features), index=[f"trajectory {i}" for i in trajectory_ids])
+    for k, p in enumerate(preference_ids):
+        frame[f"cost | {space.label(p)}"] = costs[:, k]
+    return frame.round(3)

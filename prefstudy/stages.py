@@ -3,6 +3,7 @@ stages it depends on."""
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ class StageSpec:
 STAGES: tuple[StageSpec, ...] = (
     StageSpec("01", "pddl_domain", ("seed", "episodes", "preferences", "planner"), ()),
     StageSpec("02", "trajectory_pool", ("planner",), ("01_pddl_domain",)),
+    StageSpec("03", "simulated_users", ("seed", "users", "dataset"), ("01_pddl_domain", "02_trajectory_pool")),
 )
 STAGE_BY_ID = {s.id: s for s in STAGES}
 
@@ -46,8 +48,27 @@ def stage_spec(stage: str) -> StageSpec:
     return STAGE_BY_ID[stage]
 
 
+@functools.cache
+def code_hash() -> str:
+    """SHA-256 of the package's source: a code change makes every stage stale."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def notebook_hash(spec: StageSpec) -> str | None:
+    """SHA-256 of the notebook's cell sources (not its outputs, which publishing rewrites)."""
+    path = Path(__file__).resolve().parent.parent / "notebooks" / spec.notebook
+    if not path.is_file():
+        return None
+    cells = json.loads(path.read_text())["cells"]
+    return hashlib.sha256(json.dumps([c["source"] for c in cells]).encode()).hexdigest()
+
+
 def stage_inputs(config: StudyConfig, spec: StageSpec) -> dict[str, Any]:
-    """What a stage is produced from: its config sections and its upstream content hashes."""
+    """What a stage is produced from: its config sections, its upstream content hashes, the
+    package's code and the notebook's cells."""
     from . import __version__
 
     upstream = {}
@@ -58,6 +79,8 @@ def stage_inputs(config: StudyConfig, spec: StageSpec) -> dict[str, Any]:
         "config": {s: config.section(s) for s in spec.sections},
         "upstream": upstream,
         "package_version": __version__,
+        "code": code_hash(),
+        "notebook": notebook_hash(spec),
     }
 
 
