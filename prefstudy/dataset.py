@@ -202,22 +202,6 @@ def load_split(folder: Path, name: str) -> DatasetSplit:
     return DatasetSplit(name, arrays)
 
 
-def consistent_set_sizes(queries: np.ndarray, costs: np.ndarray, tau: float) -> np.ndarray:
-    """How many preferences of the whole space give the same noise-free answers.
-
-    Args:
-        queries: shape (n_seq, L, 2).
-        costs: shape (T, |P|).
-
-    Returns:
-        Array of shape (n_seq, |P|): for each sequence and true preference, the size of the
-        set of preferences consistent with its noise-free choices (1: identifiable).
-    """
-    choices = noise_free_choices(costs[queries[..., 0]], costs[queries[..., 1]], tau)  # (n_seq, L, P)
-    codes = (choices.astype(np.int64) * (3 ** np.arange(choices.shape[1]))[None, :, None]).sum(axis=1)  # (n_seq, P)
-    return (codes[:, :, None] == codes[:, None, :]).sum(axis=2)
-
-
 def split_table(folder: Path, config: StudyConfig) -> pd.DataFrame:
     """Per split: sizes, the fraction of noise-free ties, and how often each noisy user's
     choice differs from the noise-free one."""

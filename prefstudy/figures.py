@@ -141,3 +141,43 @@ def choice_probability_figure(betas: tuple[float, ...], tau: float) -> Figure:
     np.atleast_1d(axes)[-1].legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def group_size_figure(sizes: dict[str, np.ndarray]) -> Figure:
+    """Distribution of |C_m| per noise level (1: the PMF target is one-hot).
+
+    Args:
+        sizes: noise level -> shape (M,) group size of each training example.
+    """
+    fig, ax = plt.subplots(figsize=(5.5, 2.8))
+    top = max(int(s.max()) for s in sizes.values())
+    bins = np.arange(0.5, top + 1.5)
+    for label, s in sizes.items():
+        ax.hist(s, bins=bins, histtype="step", lw=1.5, label=f"β={label}", density=True)
+    ax.set_yscale("log")
+    ax.set_xlabel("|C_m| (examples with the identical query sequence)")
+    ax.set_ylabel("fraction of examples")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def pmf_figure(heads: list[np.ndarray], head_names: list[str], value_names: list[tuple[str, ...]], titles: list[str]) -> Figure:
+    """Bar plots of a few examples' PMF targets, one row per example, one panel per head.
+
+    Args:
+        heads: N arrays, array n of shape (E, |P^n|).
+    """
+    examples = len(heads[0])
+    fig, axes = plt.subplots(examples, len(heads), figsize=(3 * len(heads), 1.9 * examples), squeeze=False)
+    for e in range(examples):
+        for n, head in enumerate(heads):
+            ax = axes[e, n]
+            ax.bar(range(len(value_names[n])), head[e], color="#4c72b0")
+            ax.set_ylim(0, 1)
+            ax.set_xticks(range(len(value_names[n])), value_names[n], fontsize=6)
+            if e == 0:
+                ax.set_title(head_names[n], fontsize=8)
+        axes[e, 0].set_ylabel(titles[e], fontsize=7)
+    fig.tight_layout()
+    return fig

@@ -38,6 +38,7 @@ STAGES: tuple[StageSpec, ...] = (
     StageSpec("01", "pddl_domain", ("seed", "episodes", "preferences", "planner"), ()),
     StageSpec("02", "trajectory_pool", ("planner",), ("01_pddl_domain",)),
     StageSpec("03", "simulated_users", ("seed", "users", "dataset"), ("01_pddl_domain", "02_trajectory_pool")),
+    StageSpec("04", "targets_and_baselines", ("seed", "users"), ("03_simulated_users",)),
 )
 STAGE_BY_ID = {s.id: s for s in STAGES}
 

@@ -43,6 +43,14 @@ def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
     pool = read_manifest("smoke", "02_trajectory_pool")["summary"]
     assert pool["problems"] == 28 and pool["trajectories"] >= 10
     assert (tmp / "figures/smoke/storyboard.png").stat().st_size > 10_000
+    users = read_manifest("smoke", "03_simulated_users")["summary"]
+    assert users["examples"] == pytest.approx(config.dataset.examples, rel=0.01)
+    assert sum(users["preferences_per_split"].values()) == 27
+    baselines = read_manifest("smoke", "04_targets_and_baselines")["summary"]
+    assert baselines["PR_AOR_noise_free"] == 1.0
+    tpr = baselines["Bayes_optimal_TPR"]
+    assert tpr["none"] >= tpr["10"] >= tpr["1"] >= tpr["0.5"] > 1 / 27
+    assert all(baselines["Bayes_optimal_TPR"][b] >= baselines["PR_TPR"][b] - 0.02 for b in tpr)
     assert not list((ROOT / "notebooks").glob("*.ipynb.tmp*"))
 
 

@@ -5,7 +5,6 @@ from prefstudy.config import load_config
 from prefstudy.dataset import (
     SPLITS,
     build_dataset,
-    consistent_set_sizes,
     episode_pairs,
     load_split,
     split_preferences,
@@ -13,6 +12,7 @@ from prefstudy.dataset import (
 from prefstudy.errors import ConfigError
 from prefstudy.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode
 from prefstudy.preferences import cost_matrix, preference_space
+from prefstudy.targets import answer_codes, consistent_set_sizes
 from prefstudy.trajectory import replay, trajectory_features
 from prefstudy.users import NONE, A, B, choice_probabilities, noise_free_choices, sample_choices
 from tests.conftest import ROOT
@@ -129,7 +129,7 @@ def test_noisier_users_change_more_choices(tmp_path, write_config):
 
 def test_consistent_sets_count_identical_answers():
     costs = np.array([[0.0, 0.0, 1.0], [1.0, 1.0, 0.0]])  # preferences 0 and 1 agree, 2 differs
-    sizes = consistent_set_sizes(np.array([[[0, 1]]]), costs, 0.1)
+    sizes = consistent_set_sizes(answer_codes(np.array([[[0, 1]]]), costs, 0.1))
     assert sizes.tolist() == [[2, 2, 1]]
     assert episode_pairs(np.array([0, 0, 1, 1, 1])).tolist() == [[0, 1], [2, 3], [2, 4], [3, 4]]
 

@@ -1,0 +1,124 @@
+"""Evaluating predictors on the test split at each noise level (beta_eval)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .artifacts import atomic_save_npz, load_npz
+from .baselines import perfectly_rational, uniform_chance
+from .config import StudyConfig
+from .dataset import SPLITS, DatasetSplit, load_split
+from .metrics import accepted, bootstrap_interval, correct, head_accuracy
+from .posterior import exact_posterior, map_preference
+from .preferences import PreferenceSpace
+from .targets import answer_codes, consistent_mask, group_ids, pmf_targets
+from .users import beta_label
+
+
+@dataclass(frozen=True)
+class TestContext:
+    """What every evaluation needs.
+
+    Attributes:
+        split: the test split.
+        costs: shape (T, |P|).
+        codes: shape (n_seq, |P|), noise-free answer codes of the test sequences.
+        seen: shape (|P|,), True for preferences of the train split.
+    """
+
+    split: DatasetSplit
+    costs: np.ndarray
+    codes: np.ndarray
+    seen: np.ndarray
+    space: PreferenceSpace
+    config: StudyConfig
+
+    @property
+    def levels(self) -> tuple[float | None, ...]:
+        return (None, *self.config.users.betas)
+
+
+def test_context(dataset_folder: Path, space: PreferenceSpace, config: StudyConfig) -> TestContext:
+    costs = np.asarray(load_npz(Path(dataset_folder) / "costs.npz")["costs"])
+    test = load_split(dataset_folder, "test")
+    train = load_split(dataset_folder, "train")
+    seen = np.zeros(space.size, dtype=bool)
+    seen[np.asarray(train.preferences)] = True
+    return TestContext(test, costs, answer_codes(np.asarray(test.queries), costs, config.users.tau), seen, space, config)
+
+
+def evaluate(context: TestContext, predicted: np.ndarray, beta_eval: float | None, model: str, seed: int, draws: int = 1000) -> list[dict]:
+    """TPR and AOR (with 95% sequence-bootstrap intervals), TPR on seen and unseen
+    preferences, and per-head accuracy of one predictor at one noise level."""
+    split = context.split
+    true = np.asarray(split.example_preference, dtype=np.int64)
+    sequence = np.asarray(split.example_sequence)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 4, len(model), sum(map(ord, model))]))
+    rows = []
+    tpr = correct(predicted, true)
+    hits = {"TPR": (tpr, sequence), "AOR": (accepted(predicted, true, sequence, context.codes), sequence)}
+    seen = context.seen[true]
+    for subset, mask in (("seen", seen), ("unseen", ~seen)):
+        if mask.any():
+            hits[f"TPR {subset}"] = (tpr[mask], sequence[mask])
+    for metric, (values, seq) in hits.items():
+        estimate, low, high = bootstrap_interval(values, seq, rng, draws)
+        rows.append({"model": model, "beta_eval": beta_label(beta_eval), "metric": metric,
+                     "estimate": estimate, "low": low, "high": high, "n": int(values.size)})
+    for n, acc in enumerate(head_accuracy(predicted, true, context.space.value_indices)):
+        rows.append({"model": model, "beta_eval": beta_label(beta_eval), "metric": f"head {context.space.sub_preferences[n].name}",
+                     "estimate": float(acc), "low": np.nan, "high": np.nan, "n": int(true.size)})
+    return rows
+
+
+def bayes_optimal(context: TestContext, beta_eval: float | None, beta_assumed: float | None) -> np.ndarray:
+    """MAP of the exact posterior under ``beta_assumed`` on the test data of ``beta_eval``."""
+    split = context.split
+    posterior = exact_posterior(np.asarray(split.queries), np.asarray(split.example_sequence),
+                                split.choices(beta_eval), context.costs, beta_assumed, context.config.users.tau)
+    return map_preference(posterior)
+
+
+def baseline_rows(context: TestContext, seed: int, draws: int = 1000) -> pd.DataFrame:
+    """PR, uniform chance and the Bayes-optimal predictor at every beta_eval, and the
+    Bayes-optimal predictor under every misspecified beta."""
+    split = context.split
+    rows: list[dict] = []
+    for b, beta_eval in enumerate(context.levels):
+        choices = split.choices(beta_eval)
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 5, b]))
+        consistent = consistent_mask(context.codes, np.asarray(split.example_sequence), choices)
+        rows += evaluate(context, perfectly_rational(consistent, rng), beta_eval, "PR", seed, draws)
+        rows += evaluate(context, uniform_chance(len(split), context.space.size, rng), beta_eval, "uniform", seed, draws)
+        for beta_assumed in context.levels:
+            name = "Bayes-optimal" if beta_assumed == beta_eval else f"Bayes-optimal (assumes β={beta_label(beta_assumed)})"
+            rows += evaluate(context, bayes_optimal(context, beta_eval, beta_assumed), beta_eval, name, seed, draws)
+    return pd.DataFrame(rows)
+
+
+def build_pmf_targets(dataset_folder: Path, out_folder: Path, space: PreferenceSpace, config: StudyConfig) -> dict[str, dict]:
+    """PMF targets of every split and noise level: ``pmf_<level>_<split>.npz`` with one array
+    per head (``head0`` ...) and the group size of each example. Returns group-size stats."""
+    stats: dict[str, dict] = {}
+    for name in SPLITS:
+        split = load_split(dataset_folder, name)
+        queries = split.example_queries()
+        values = space.value_indices[np.asarray(split.example_preference)]
+        for beta in (None, *config.users.betas):
+            group, size = group_ids(queries, split.choices(beta))
+            heads = pmf_targets(group, values, space.head_sizes)
+            example_size = size[group].astype(np.int32)
+            atomic_save_npz(out_folder / f"pmf_{beta_label(beta)}_{name}.npz", group_size=example_size,
+                            **{f"head{n}": h for n, h in enumerate(heads)})
+            stats[f"{beta_label(beta)}/{name}"] = {"groups": int(len(size)), "singleton_fraction": float((example_size == 1).mean()),
+                                                    "mean_group_size": float(example_size.mean())}
+    return stats
+
+
+def load_pmf(folder: Path, beta: float | None, split: str, n_heads: int) -> tuple[list[np.ndarray], np.ndarray]:
+    arrays = load_npz(Path(folder) / f"pmf_{beta_label(beta)}_{split}.npz")
+    return [arrays[f"head{n}"] for n in range(n_heads)], arrays["group_size"]
