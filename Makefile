@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # pip's notes about the machine's local indexes are noise; errors still fail the pipe.
 QUIET := 2>&1 | { grep -v "is ignored: it is neither a file nor a directory" || true; }
 
-.PHONY: env reproduce publish test lint unit nbval bench lock
+.PHONY: env reproduce publish paper test lint unit nbval bench lock
 
 env: $(STAMP)
 
@@ -18,11 +18,17 @@ $(STAMP): environment.lock pyproject.toml
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e . $(QUIET)
 	@touch $(STAMP)
 
+# The ablation (split: pairs) first: notebook 06 of the default run reads it.
 reproduce: $(STAMP)
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml
 
 publish: $(STAMP)
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml --publish
+
+paper: $(STAMP)
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/paper.yaml
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check prefstudy tests benchmarks notebooks
@@ -37,7 +43,10 @@ nbval: $(STAMP)
 test: lint unit nbval
 
 bench: $(STAMP)
-	$(PY) benchmarks/bench_planning.py
+	$(PY) benchmarks/bench_planning.py configs/default.yaml
+	$(PY) benchmarks/bench_dataset.py
+	$(PY) benchmarks/bench_targets.py
+	$(PY) benchmarks/bench_training.py
 
 # Regenerate environment.lock from requirements.in (needs uv: pip install uv).
 lock:

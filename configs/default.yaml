@@ -8,3 +8,7 @@ episodes:
 planner:
   top_k: 4
   workers: 2
+training:
+  batch_sizes: [256]
+  learning_rates: [0.003, 0.01]
+  max_epochs: 4

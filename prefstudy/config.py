@@ -100,6 +100,46 @@ class DatasetConfig:
     replicates: int = field(default=1, metadata=_range(1, 100))
 
 
+BETA_NAMES = ("none", "10", "1", "0.5")
+PAPER_MODELS = (
+    *(f"single_{b}" for b in BETA_NAMES),
+    *(f"distribution_{b}" for b in BETA_NAMES),
+    *(f"noisy_distribution_{b}" for b in BETA_NAMES[1:]),
+)
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Model architecture, the grid search and early stopping (paper Sec. IV-B, IV-C).
+
+    ``models``: which to train, named ``<supervision>_<beta_train>`` with supervision
+    ``single`` (cross-entropy to V), ``distribution`` (KL to the noise-free PMF),
+    ``noisy_distribution`` (KL to the PMF of the noisy sequences) or ``posterior`` (KL to the
+    exact posterior's marginals, an option), and beta_train ``none``, ``10``, ``1``, ``0.5``
+    (any beta of ``users.betas``). Early stopping: ``patience`` successive evaluations without
+    a lower validation loss, one evaluation every ``eval_every`` of an epoch on a random
+    ``val_sample`` of the validation split. ``parallel`` models train at once, each on
+    ``threads`` CPU threads (or on ``device: cuda``).
+    """
+
+    models: tuple[str, ...] = PAPER_MODELS
+    embedding: int = field(default=16, metadata=_range(1, 4096))
+    hidden: int = field(default=32, metadata=_range(1, 4096))
+    choice_embedding: int = field(default=8, metadata=_range(1, 4096))
+    mlp: int = field(default=64, metadata=_range(1, 65536))
+    with_state: bool = False
+    batch_sizes: tuple[int, ...] = (128,)
+    learning_rates: tuple[float, ...] = (3e-3,)
+    weight_decay: float = field(default=0.01, metadata=_range(0))
+    max_epochs: float = field(default=10.0, metadata=_range(0, lo_open=True))
+    patience: int = field(default=60, metadata=_range(1))
+    eval_every: float = field(default=0.05, metadata=_range(0, 1, lo_open=True))
+    val_sample: float = field(default=0.05, metadata=_range(0, 1, lo_open=True))
+    threads: int = field(default=1, metadata=_range(1, 64))
+    parallel: int = field(default=2, metadata=_range(1, 64))
+    device: str = field(default="cpu", metadata=_range(choices=("cpu", "cuda")))
+
+
 @dataclass(frozen=True)
 class StudyConfig:
     """A whole study. ``name`` is the config file's stem; artifacts go to ``data/<name>/``."""
@@ -111,6 +151,7 @@ class StudyConfig:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     users: UsersConfig = field(default_factory=UsersConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    training: TrainingConfig = field(default_factory=TrainingConfig)
 
     def section(self, name: str) -> dict[str, Any]:
         """A section as plain data (for manifests)."""
@@ -216,6 +257,19 @@ def _validate(config: StudyConfig, file: str) -> None:
     fractions = config.dataset.fractions
     if len(fractions) != 3 or any(f <= 0 for f in fractions) or abs(sum(fractions) - 1) > 1e-9:
         raise ConfigError(f"{file}: key 'dataset.fractions': give three positive fractions (train, val, test) summing to 1")
+    betas = {f"{b:g}" for b in config.users.betas} | {"none"}
+    supervisions = ("single", "distribution", "noisy_distribution", "posterior")
+    for i, model in enumerate(config.training.models):
+        supervision, _, beta = model.rpartition("_")
+        if supervision not in supervisions or beta not in betas or (supervision == "noisy_distribution" and beta == "none"):
+            raise ConfigError(
+                f"{file}: key 'training.models[{i}]': {model!r} is not <supervision>_<beta>; supervision one of "
+                f"{', '.join(supervisions)}, beta one of {', '.join(sorted(betas))} (noisy_distribution needs a noisy beta)"
+            )
+    for key in ("batch_sizes", "learning_rates"):
+        values = getattr(config.training, key)
+        if not values or any(v <= 0 for v in values):
+            raise ConfigError(f"{file}: key 'training.{key}': give a non-empty list of positive values")
     for i, subset in enumerate(config.episodes.initially_open or ()):
         for r in subset:
             if r not in RECEPTACLES:

@@ -75,12 +75,13 @@ def evaluate(context: TestContext, predicted: np.ndarray, beta_eval: float | Non
     return rows
 
 
-def bayes_optimal(context: TestContext, beta_eval: float | None, beta_assumed: float | None) -> np.ndarray:
-    """MAP of the exact posterior under ``beta_assumed`` on the test data of ``beta_eval``."""
+def bayes_optimal(context: TestContext, beta_eval: float | None, beta_assumed: float | None, rng: np.random.Generator) -> np.ndarray:
+    """MAP of the exact posterior under ``beta_assumed`` on the test data of ``beta_eval``
+    (ties broken at random)."""
     split = context.split
     posterior = exact_posterior(np.asarray(split.queries), np.asarray(split.example_sequence),
                                 split.choices(beta_eval), context.costs, beta_assumed, context.config.users.tau)
-    return map_preference(posterior)
+    return map_preference(posterior, rng)
 
 
 def baseline_rows(context: TestContext, seed: int, draws: int = 1000) -> pd.DataFrame:
@@ -96,7 +97,7 @@ def baseline_rows(context: TestContext, seed: int, draws: int = 1000) -> pd.Data
         rows += evaluate(context, uniform_chance(len(split), context.space.size, rng), beta_eval, "uniform", seed, draws)
         for beta_assumed in context.levels:
             name = "Bayes-optimal" if beta_assumed == beta_eval else f"Bayes-optimal (assumes β={beta_label(beta_assumed)})"
-            rows += evaluate(context, bayes_optimal(context, beta_eval, beta_assumed), beta_eval, name, seed, draws)
+            rows += evaluate(context, bayes_optimal(context, beta_eval, beta_assumed, rng), beta_eval, name, seed, draws)
     return pd.DataFrame(rows)
 
 

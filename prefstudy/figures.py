@@ -181,3 +181,19 @@ def pmf_figure(heads: list[np.ndarray], head_names: list[str], value_names: list
         axes[e, 0].set_ylabel(titles[e], fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def loss_curve_figure(histories: dict[str, pd.DataFrame], best: str) -> Figure:
+    """Training loss (weighted) and sampled validation loss per evaluation, one line per grid point."""
+    fig, axes = plt.subplots(1, 2, figsize=(9, 2.8))
+    for tag, history in histories.items():
+        style = "-" if tag == best else ":"
+        axes[0].plot(history["epoch"], history["train_loss"], style, label=tag)
+        axes[1].plot(history["epoch"], history["val_loss"], style, label=tag)
+    axes[0].set_title("training loss (uncertainty-weighted)", fontsize=9)
+    axes[1].set_title("validation loss (5% samples, sum of head KLs)", fontsize=9)
+    for ax in axes:
+        ax.set_xlabel("epoch")
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    return fig

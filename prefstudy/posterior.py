@@ -79,6 +79,14 @@ def marginals(posterior: np.ndarray, value_indices: np.ndarray, head_sizes: tupl
     return out
 
 
-def map_preference(posterior: np.ndarray) -> np.ndarray:
-    """The Bayes-optimal prediction: the most probable preference (the first among ties). Shape (M,)."""
-    return np.argmax(posterior, axis=1)
+def map_preference(posterior: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
+    """The Bayes-optimal prediction: the most probable preference. Shape (M, |P|) -> (M,).
+
+    Ties (common without noise: the whole consistent set is equally probable) go to the
+    first preference, or, with ``rng``, to a uniformly random one of the tied — which keeps
+    the prediction optimal in expectation whatever the order of the preference ids.
+    """
+    if rng is None:
+        return np.argmax(posterior, axis=1)
+    best = posterior >= posterior.max(axis=1, keepdims=True) * (1 - 1e-9)
+    return np.argmax(best * rng.random(posterior.shape), axis=1)

@@ -13,12 +13,13 @@ import copy
 import json
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from .artifacts import atomic_write_text
 from .config import load_config
 from .errors import PrefstudyError
-from .stages import STAGES, is_fresh
+from .stages import STAGES, is_fresh, variant_names
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = PROJECT_ROOT / "notebooks"
@@ -34,7 +35,7 @@ def _select(start: str | None, stop: str | None) -> list:
     return list(STAGES[lo : hi + 1])
 
 
-def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_s: int) -> None:
+def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_s: int, extra: dict | None = None) -> None:
     """Run one notebook with papermill (cwd: the project root)."""
     import papermill
     from papermill.exceptions import PapermillExecutionError
@@ -42,8 +43,8 @@ def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_
     output.parent.mkdir(parents=True, exist_ok=True)
     try:
         papermill.execute_notebook(
-            str(notebook), str(output), parameters={"config": str(config_path)},
-            cwd=str(PROJECT_ROOT), kernel_name="python3", progress_bar=True,
+            str(notebook), str(output), parameters={"config": str(config_path), **(extra or {})},
+            cwd=str(PROJECT_ROOT), kernel_name="python3", progress_bar=extra is None,
             execution_timeout=cell_timeout_s, request_save_on_cell_execute=True,
         )
     except PapermillExecutionError as error:
@@ -75,14 +76,40 @@ def publishable(notebook: dict) -> dict:
     return out
 
 
+def executed_name(spec, variant: str | None) -> str:
+    return spec.notebook if variant is None else f"{spec.id}_{variant}.ipynb"
+
+
+def default_variant(spec) -> str | None:
+    """The model a variant notebook's own parameters cell names (what the committed copy shows)."""
+    if not spec.variants:
+        return None
+    cells = json.loads((NOTEBOOKS / spec.notebook).read_text())["cells"]
+    source = "".join(next(c for c in cells if "parameters" in c["metadata"].get("tags", []))["source"])
+    return source.split('model: str = "')[1].split('"')[0]
+
+
 def publish(runs_dir: Path, stages: list) -> None:
     for spec in stages:
-        executed = runs_dir / spec.notebook
+        executed = runs_dir / executed_name(spec, default_variant(spec))
         if not executed.is_file():
             raise PrefstudyError(f"{executed}: no executed notebook to publish; run without --publish first")
         data = publishable(json.loads(executed.read_text()))
         atomic_write_text(NOTEBOOKS / spec.notebook, json.dumps(data, indent=1, ensure_ascii=False) + "\n")
         print(f"published {NOTEBOOKS / spec.notebook}")
+
+
+def _run_variant(config, spec, variant, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int) -> str:
+    label = spec.name if variant is None else f"{spec.name} {variant}"
+    output = runs_dir / executed_name(spec, variant)
+    if not force and is_fresh(config, spec.id, variant) and output.is_file():
+        return f"[{spec.number}] {label}: up to date, skipped"
+    print(f"[{spec.number}] {label}: running {spec.notebook}", flush=True)
+    started = time.perf_counter()
+    execute_stage(NOTEBOOKS / spec.notebook, output, config_path, cell_timeout_s, None if variant is None else {"model": variant})
+    if not is_fresh(config, spec.id, variant):
+        raise PrefstudyError(f"{spec.notebook}: finished without recording its artifacts (data/{config.name}/{spec.id}/manifest.json)")
+    return f"[{spec.number}] {label}: done in {time.perf_counter() - started:.1f} s"
 
 
 def run_chain(config_path: Path, start: str | None, stop: str | None, force: bool, publish_after: bool,
@@ -91,15 +118,13 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
     stages = _select(start, stop)
     runs_dir = runs_root / config.name
     for spec in stages:
-        if not force and is_fresh(config, spec.id) and (runs_dir / spec.notebook).is_file():
-            print(f"[{spec.number}] {spec.name}: up to date, skipped")
-            continue
-        print(f"[{spec.number}] {spec.name}: running {spec.notebook}")
-        started = time.perf_counter()
-        execute_stage(NOTEBOOKS / spec.notebook, runs_dir / spec.notebook, Path(config_path), cell_timeout_s)
-        if not is_fresh(config, spec.id):
-            raise PrefstudyError(f"{spec.notebook}: finished without recording its artifacts (data/{config.name}/{spec.id}/manifest.json)")
-        print(f"[{spec.number}] {spec.name}: done in {time.perf_counter() - started:.1f} s")
+        variants = variant_names(config, spec)
+        workers = config.training.parallel if spec.variants else 1
+        # independent models train in parallel processes (one papermill kernel each)
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_run_variant, config, spec, v, Path(config_path), runs_dir, force, cell_timeout_s) for v in variants]
+            for future in futures:
+                print(future.result(), flush=True)
     if publish_after:
         publish(runs_dir, stages)
     print(f"results: executed notebooks in {runs_dir}/, artifacts in data/{config.name}/, figures in figures/{config.name}/")

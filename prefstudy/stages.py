@@ -24,6 +24,7 @@ class StageSpec:
     name: str
     sections: tuple[str, ...]
     upstream: tuple[str, ...]
+    variants: bool = False  # one run per model of ``training.models`` (papermill parameter ``model``)
 
     @property
     def id(self) -> str:
@@ -39,6 +40,8 @@ STAGES: tuple[StageSpec, ...] = (
     StageSpec("02", "trajectory_pool", ("planner",), ("01_pddl_domain",)),
     StageSpec("03", "simulated_users", ("seed", "users", "dataset"), ("01_pddl_domain", "02_trajectory_pool")),
     StageSpec("04", "targets_and_baselines", ("seed", "users"), ("03_simulated_users",)),
+    StageSpec("05", "train_model", ("seed", "users", "training"), ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines"), variants=True),
+    StageSpec("06", "results_table", ("seed",), ("04_targets_and_baselines", "05_train_model")),
 )
 STAGE_BY_ID = {s.id: s for s in STAGES}
 
@@ -67,21 +70,45 @@ def notebook_hash(spec: StageSpec) -> str | None:
     return hashlib.sha256(json.dumps([c["source"] for c in cells]).encode()).hexdigest()
 
 
-def stage_inputs(config: StudyConfig, spec: StageSpec) -> dict[str, Any]:
+def variant_names(config: StudyConfig, spec: StageSpec) -> tuple[str | None, ...]:
+    return tuple(config.training.models) if spec.variants else (None,)
+
+
+def _stage_key(spec: StageSpec, variant: str | None) -> str:
+    return spec.id if variant is None else f"{spec.id}/{variant}"
+
+
+def upstream_hash(config: StudyConfig, spec: StageSpec) -> str | None:
+    """Content hash of a finished stage; None when it has not finished.
+
+    For a stage with variants: a hash over the variants that have finished (a table can be
+    drawn from the models trained so far), None when none has.
+    """
+    found = {}
+    for variant in variant_names(config, spec):
+        manifest = read_manifest(config.name, _stage_key(spec, variant))
+        if manifest is not None:
+            found[str(variant)] = manifest["content_hash"]
+        elif not spec.variants:
+            return None
+    if not found:
+        return None
+    return found["None"] if not spec.variants else hashlib.sha256(json.dumps(found, sort_keys=True).encode()).hexdigest()
+
+
+def stage_inputs(config: StudyConfig, spec: StageSpec, variant: str | None = None) -> dict[str, Any]:
     """What a stage is produced from: its config sections, its upstream content hashes, the
     package's code and the notebook's cells."""
     from . import __version__
 
-    upstream = {}
-    for name in spec.upstream:
-        manifest = read_manifest(config.name, name)
-        upstream[name] = manifest["content_hash"] if manifest else None
+    upstream = {name: upstream_hash(config, STAGE_BY_ID[name]) for name in spec.upstream}
     return {
         "config": {s: config.section(s) for s in spec.sections},
         "upstream": upstream,
         "package_version": __version__,
         "code": code_hash(),
         "notebook": notebook_hash(spec),
+        "variant": variant,
     }
 
 
@@ -89,9 +116,9 @@ def input_hash(inputs: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()
 
 
-def is_fresh(config: StudyConfig, stage: str) -> bool:
+def is_fresh(config: StudyConfig, stage: str, variant: str | None = None) -> bool:
     spec = stage_spec(stage)
-    return manifest_is_fresh(config.name, spec.id, input_hash(stage_inputs(config, spec)))
+    return manifest_is_fresh(config.name, _stage_key(spec, variant), input_hash(stage_inputs(config, spec, variant)))
 
 
 @dataclass(frozen=True)
@@ -100,9 +127,10 @@ class Stage:
 
     config: StudyConfig
     spec: StageSpec
+    variant: str | None = None
 
     @classmethod
-    def open(cls, config: StudyConfig, stage: str) -> Stage:
+    def open(cls, config: StudyConfig, stage: str, variant: str | None = None) -> Stage:
         """Start ``stage``; its upstream stages must have finished.
 
         Raises:
@@ -110,17 +138,19 @@ class Stage:
         """
         spec = stage_spec(stage)
         for name in spec.upstream:
-            if read_manifest(config.name, name) is None:
+            if upstream_hash(config, STAGE_BY_ID[name]) is None:
                 raise ArtifactError(
                     f"{stage_dir(config.name, name)}/manifest.json: missing; run stage {name} first "
                     f"(python -m prefstudy run --config configs/{config.name}.yaml --to {name[:2]})"
                 )
-        stage_dir(config.name, spec.id).mkdir(parents=True, exist_ok=True)
-        return cls(config, spec)
+        if spec.variants and variant not in config.training.models:
+            raise ArtifactError(f"stage {stage}: model {variant!r} is not in training.models of configs/{config.name}.yaml")
+        stage_dir(config.name, _stage_key(spec, variant)).mkdir(parents=True, exist_ok=True)
+        return cls(config, spec, variant)
 
     @property
     def folder(self) -> Path:
-        return stage_dir(self.config.name, self.spec.id)
+        return stage_dir(self.config.name, _stage_key(self.spec, self.variant))
 
     def path(self, name: str) -> Path:
         return self.folder / name
@@ -133,5 +163,5 @@ class Stage:
 
     def finish(self, files: list[str], summary: dict[str, Any]) -> dict[str, Any]:
         """Write the manifest (after every artifact is in place)."""
-        inputs = stage_inputs(self.config, self.spec)
-        return write_manifest(self.config.name, self.spec.id, input_hash(inputs), inputs, files, summary)
+        inputs = stage_inputs(self.config, self.spec, self.variant)
+        return write_manifest(self.config.name, _stage_key(self.spec, self.variant), input_hash(inputs), inputs, files, summary)

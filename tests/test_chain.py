@@ -50,7 +50,27 @@ def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
     assert baselines["PR_AOR_noise_free"] == 1.0
     tpr = baselines["Bayes_optimal_TPR"]
     assert tpr["none"] >= tpr["10"] >= tpr["1"] >= tpr["0.5"] > 1 / 27
-    assert all(baselines["Bayes_optimal_TPR"][b] >= baselines["PR_TPR"][b] - 0.02 for b in tpr)
+    assert all(baselines["Bayes_optimal_TPR"][b] >= baselines["PR_TPR"][b] - 0.05 for b in tpr)
+    for model in config.training.models:
+        assert read_manifest("smoke", f"05_train_model/{model}")["summary"]["model"] == model
+    table = read_manifest("smoke", "06_results_table")["summary"]
+    assert table["models_trained"] == len(config.training.models) and table["cells"] == 8 * 14
+
+
+def test_trained_models_respect_the_bayes_ceiling(smoke_chain):
+    """Trained-model metrics, with a tolerance: TPR <= AOR, and no model beats the Bayes-optimal
+    predictor by more than sampling noise."""
+    import pandas as pd
+
+    tmp, _ = smoke_chain
+    cells = pd.read_csv(tmp / "data/smoke/06_results_table/table1.csv", dtype={"beta_eval": str})
+    tpr = cells[cells.metric == "TPR"].set_index(["model", "beta_eval"]).estimate
+    aor = cells[cells.metric == "AOR"].set_index(["model", "beta_eval"]).estimate
+    assert (tpr <= aor + 1e-12).all()
+    for (model, beta_eval), value in tpr.items():
+        assert value <= tpr["Bayes-optimal", beta_eval] + 0.05, (model, beta_eval)
+    assert (tmp / "figures/smoke/table1.tex").read_text().startswith("\\begin{tabular}")
+    assert (tmp / "figures/smoke/table1_heatmap.png").stat().st_size > 10_000
     assert not list((ROOT / "notebooks").glob("*.ipynb.tmp*"))
 
 

@@ -1,0 +1,163 @@
+"""The preference-prediction network (paper Sec. IV-B).
+
+A bidirectional LSTM embeds each trajectory of a query; a trajectory's tokens are its steps,
+each the sum of embeddings of its action name and arguments (and, optionally, a linear
+embedding of the symbolic state after the step). The query's choice is embedded by a lookup
+table and concatenated with the two trajectory vectors; the L query vectors are concatenated
+and an MLP with N heads predicts each sub-preference.
+
+Trajectories come from a finite pool, so a batch encodes each *distinct* trajectory once and
+gathers (:meth:`PreferenceNet.forward`); gradients are exactly those of encoding every query
+separately (:meth:`PreferenceNet.forward_naive`, kept for tests and the benchmark).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.utils.rnn import pack_padded_sequence
+
+from .kitchen import ACTIONS, LOCATIONS, OBJECTS
+from .trajectory import Trajectory
+
+MAX_ARGS = 2  # Habitat skills take at most two arguments besides the robot
+ENTITIES = ("<none>", *dict.fromkeys((*LOCATIONS, *OBJECTS)))
+
+
+@dataclass(frozen=True)
+class PoolTensors:
+    """The pool as padded token arrays.
+
+    Attributes:
+        actions: shape (T, S), action-name ids (0 = padding).
+        args: shape (T, S, MAX_ARGS), entity ids (0 = none).
+        states: shape (T, S, F), the true facts after each step (multi-hot), or None.
+        lengths: shape (T,), steps per trajectory.
+    """
+
+    actions: torch.Tensor
+    args: torch.Tensor
+    states: torch.Tensor | None
+    lengths: torch.Tensor
+
+
+def pool_tensors(trajectories: tuple[Trajectory, ...], with_state: bool) -> PoolTensors:
+    longest = max(len(t) for t in trajectories)
+    actions = np.zeros((len(trajectories), longest), np.int64)
+    args = np.zeros((len(trajectories), longest, MAX_ARGS), np.int64)
+    facts = sorted({f for t in trajectories for s in t.steps for f in s.state}) if with_state else []
+    fact_id = {f: i for i, f in enumerate(facts)}
+    states = np.zeros((len(trajectories), longest, len(facts)), np.float32) if with_state else None
+    for i, t in enumerate(trajectories):
+        for j, step in enumerate(t.steps):
+            actions[i, j] = ACTIONS.index(step.action[0]) + 1
+            for k, a in enumerate(step.action[1][:-1][:MAX_ARGS]):
+                args[i, j, k] = ENTITIES.index(a)
+            if states is not None:
+                states[i, j, [fact_id[f] for f in step.state]] = 1.0
+    return PoolTensors(torch.from_numpy(actions), torch.from_numpy(args),
+                       None if states is None else torch.from_numpy(states),
+                       torch.tensor([len(t) for t in trajectories]))
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    embedding: int
+    hidden: int
+    choice_embedding: int
+    mlp: int
+    with_state: bool
+
+
+class TrajectoryEncoder(nn.Module):
+    """BiLSTM over step tokens -> (2 * hidden,) per trajectory."""
+
+    def __init__(self, config: ModelConfig, n_facts: int) -> None:
+        super().__init__()
+        self.action = nn.Embedding(len(ACTIONS) + 1, config.embedding, padding_idx=0)
+        self.entity = nn.Embedding(len(ENTITIES), config.embedding, padding_idx=0)
+        self.state = nn.Linear(n_facts, config.embedding, bias=False) if config.with_state and n_facts else None
+        self.lstm = nn.LSTM(config.embedding, config.hidden, batch_first=True, bidirectional=True)
+
+    def forward(self, pool: PoolTensors, ids: torch.Tensor) -> torch.Tensor:
+        """Encode trajectories ``ids`` (shape (n,)) -> shape (n, 2 * hidden)."""
+        tokens = self.action(pool.actions[ids]) + self.entity(pool.args[ids]).sum(dim=2)
+        if self.state is not None and pool.states is not None:
+            tokens = tokens + self.state(pool.states[ids])
+        packed = pack_padded_sequence(tokens, pool.lengths[ids], batch_first=True, enforce_sorted=False)
+        _, (h, _) = self.lstm(packed)
+        return torch.cat([h[0], h[1]], dim=1)
+
+
+class PreferenceNet(nn.Module):
+    """Query sequence -> one logit vector per sub-preference."""
+
+    def __init__(self, config: ModelConfig, queries: int, head_sizes: tuple[int, ...], n_facts: int = 0) -> None:
+        super().__init__()
+        self.encoder = TrajectoryEncoder(config, n_facts)
+        self.choice = nn.Embedding(3, config.choice_embedding)
+        width = queries * (4 * config.hidden + config.choice_embedding)
+        self.trunk = nn.Sequential(nn.Linear(width, config.mlp), nn.ReLU(), nn.Linear(config.mlp, config.mlp), nn.ReLU())
+        self.heads = nn.ModuleList(nn.Linear(config.mlp, k) for k in head_sizes)
+
+    def _combine(self, encoded: torch.Tensor, choices: torch.Tensor) -> list[torch.Tensor]:
+        # encoded: (B, L, 2, 2H) -> (B, L, 4H); with the choice: (B, L * (4H + C))
+        b, length = choices.shape
+        x = torch.cat([encoded.reshape(b, length, -1), self.choice(choices)], dim=2).reshape(b, -1)
+        z = self.trunk(x)
+        return [head(z) for head in self.heads]
+
+    def forward(self, pool: PoolTensors, queries: torch.Tensor, choices: torch.Tensor) -> list[torch.Tensor]:
+        """Logits of each head.
+
+        Args:
+            queries: shape (B, L, 2), trajectory ids. choices: shape (B, L).
+
+        Returns:
+            N tensors, tensor n of shape (B, |P^n|).
+        """
+        unique, inverse = torch.unique(queries, return_inverse=True)
+        encoded = self.encoder(pool, unique)[inverse]  # (B, L, 2, 2H)
+        return self._combine(encoded, choices)
+
+    def forward_naive(self, pool: PoolTensors, queries: torch.Tensor, choices: torch.Tensor) -> list[torch.Tensor]:
+        """The same, encoding every query trajectory separately (the slow reference)."""
+        encoded = self.encoder(pool, queries.reshape(-1)).reshape(*queries.shape, -1)
+        return self._combine(encoded, choices)
+
+
+class UncertaintyWeights(nn.Module):
+    """Learned multi-task weights (Kendall, Gal & Cipolla 2018, homoscedastic uncertainty):
+    loss = sum_n exp(-s_n) * l_n + s_n, with learned log-variances s_n; the ``+ s_n`` term is the
+    regulariser that keeps the weights alpha_n = exp(-s_n) from collapsing to zero."""
+
+    def __init__(self, heads: int) -> None:
+        super().__init__()
+        self.log_variance = nn.Parameter(torch.zeros(heads))
+
+    def forward(self, losses: torch.Tensor) -> torch.Tensor:
+        return (torch.exp(-self.log_variance) * losses + self.log_variance).sum()
+
+    @property
+    def alphas(self) -> np.ndarray:
+        return torch.exp(-self.log_variance).detach().numpy()
+
+
+def head_losses(logits: list[torch.Tensor], targets: list[torch.Tensor]) -> torch.Tensor:
+    """Per-head mean KL divergence from the target distribution to the softmax.
+
+    For one-hot targets (single-target supervision) this is the cross-entropy of eq. (4); for
+    PMF targets it is eq. (5), which equals the cross-entropy minus the target's entropy.
+
+    Returns:
+        Tensor of shape (N,).
+    """
+    out = []
+    for z, p in zip(logits, targets):
+        log_q = torch.log_softmax(z, dim=1)
+        entropy_term = torch.where(p > 0, p * torch.log(p.clamp_min(1e-12)), torch.zeros_like(p))
+        out.append((entropy_term - p * log_q).sum(dim=1).mean())
+    return torch.stack(out)

@@ -1,0 +1,193 @@
+"""Training (paper Sec. IV-C): AdamW, fast early stopping, grid search, resumable checkpoints.
+
+Every evaluation (each ``eval_every`` of an epoch, on a random ``val_sample`` of the
+validation split) writes a checkpoint atomically: model, optimizer, loss weights, the best
+state so far, the early-stopping counter, the epoch's permutation and position, and the
+states of both random generators. A run that finds its checkpoint resumes from it and ends
+exactly where an uninterrupted run would (CPU, deterministic algorithms).
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from .artifacts import atomic_write_bytes
+from .config import StudyConfig, TrainingConfig
+from .errors import ArtifactError
+from .model import ModelConfig, PoolTensors, PreferenceNet, UncertaintyWeights, head_losses
+
+
+@dataclass(frozen=True)
+class Examples:
+    """Inputs and targets of one split.
+
+    Attributes:
+        queries: shape (M, L, 2) trajectory ids. choices: shape (M, L).
+        targets: N arrays, array n of shape (M, |P^n|) (one-hot or a PMF).
+    """
+
+    queries: np.ndarray
+    choices: np.ndarray
+    targets: list[np.ndarray]
+
+    def __len__(self) -> int:
+        return len(self.choices)
+
+    def batch(self, index: np.ndarray, device: str) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+        q = torch.as_tensor(np.asarray(self.queries[index], dtype=np.int64), device=device)
+        c = torch.as_tensor(np.asarray(self.choices[index], dtype=np.int64), device=device)
+        t = [torch.as_tensor(np.asarray(h[index], dtype=np.float32), device=device) for h in self.targets]
+        return q, c, t
+
+
+@dataclass(frozen=True)
+class GridPoint:
+    batch_size: int
+    learning_rate: float
+
+    @property
+    def tag(self) -> str:
+        return f"bs{self.batch_size}_lr{self.learning_rate:g}"
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What one training run gives: the best model, its validation loss, the loss curves."""
+
+    point: GridPoint
+    best_state: dict
+    best_val_loss: float
+    history: list[dict]
+    alphas: np.ndarray
+
+
+def model_config(training: TrainingConfig) -> ModelConfig:
+    return ModelConfig(training.embedding, training.hidden, training.choice_embedding, training.mlp, training.with_state)
+
+
+def build_model(config: StudyConfig, head_sizes: tuple[int, ...], pool: PoolTensors) -> PreferenceNet:
+    n_facts = 0 if pool.states is None else pool.states.shape[2]
+    return PreferenceNet(model_config(config.training), config.dataset.queries, head_sizes, n_facts)
+
+
+def mean_loss(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str, batch: int = 2048) -> float:
+    """Unweighted sum over heads of the mean KL loss on ``data[index]`` (no gradients)."""
+    total, count = 0.0, 0
+    with torch.no_grad():
+        for start in range(0, len(index), batch):
+            part = index[start : start + batch]
+            q, c, t = data.batch(part, device)
+            total += float(head_losses(model(pool, q, c), t).sum()) * len(part)
+            count += len(part)
+    return total / max(count, 1)
+
+
+def predict(model: PreferenceNet, pool: PoolTensors, queries: np.ndarray, choices: np.ndarray, device: str, batch: int = 4096) -> np.ndarray:
+    """Per-head argmax values. Shapes (M, L, 2), (M, L) -> (M, N)."""
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(choices), batch):
+            q = torch.as_tensor(np.asarray(queries[start : start + batch], dtype=np.int64), device=device)
+            c = torch.as_tensor(np.asarray(choices[start : start + batch], dtype=np.int64), device=device)
+            out.append(torch.stack([z.argmax(dim=1) for z in model(pool, q, c)], dim=1).cpu().numpy())
+    return np.concatenate(out) if out else np.zeros((0, 0), np.int64)
+
+
+def _save(path: Path, state: dict) -> None:
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def load_checkpoint(path: Path) -> dict:
+    """Load a checkpoint; a damaged one is an error, never silently replaced.
+
+    Raises:
+        ArtifactError: naming the file and the fix.
+    """
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:  # torch raises several types for a damaged file
+        raise ArtifactError(f"{path}: checkpoint is damaged ({type(error).__name__}); delete it to train this run from the start") from None
+
+
+def train_one(
+    config: StudyConfig,
+    point: GridPoint,
+    pool: PoolTensors,
+    train: Examples,
+    val: Examples,
+    head_sizes: tuple[int, ...],
+    checkpoint: Path,
+    seed: int,
+    on_evaluation: Callable[[dict], None] | None = None,
+) -> TrainResult:
+    """Train one grid point with early stopping, resuming from ``checkpoint`` if it exists."""
+    t = config.training
+    device = t.device
+    torch.set_num_threads(t.threads)
+    torch.use_deterministic_algorithms(True)
+    torch.manual_seed(seed)
+    model = build_model(config, head_sizes, pool).to(device)
+    weights = UncertaintyWeights(len(head_sizes)).to(device)
+    optimizer = torch.optim.AdamW([*model.parameters(), *weights.parameters()], lr=point.learning_rate, weight_decay=t.weight_decay)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 6, 0]))
+    val_rng = np.random.default_rng(np.random.SeedSequence([seed, 6, 1]))
+    steps_per_epoch = math.ceil(len(train) / point.batch_size)
+    eval_interval = max(1, round(t.eval_every * steps_per_epoch))
+    max_steps = max(1, round(t.max_epochs * steps_per_epoch))
+    sample = max(1, round(t.val_sample * len(val)))
+    state = {"step": 0, "best_val": math.inf, "best_state": None, "bad": 0, "history": [], "perm": None, "done": False, "running": 0.0}
+    if checkpoint.exists():
+        saved = load_checkpoint(checkpoint)
+        model.load_state_dict(saved["model"])
+        weights.load_state_dict(saved["weights"])
+        optimizer.load_state_dict(saved["optimizer"])
+        rng.bit_generator.state = saved["rng"]
+        val_rng.bit_generator.state = saved["val_rng"]
+        torch.set_rng_state(saved["torch_rng"])
+        state = saved["state"]
+    pool = PoolTensors(*(x.to(device) if x is not None else None for x in (pool.actions, pool.args, pool.states, pool.lengths)))
+    while not state["done"]:
+        position = state["step"] % steps_per_epoch
+        if position == 0 or state["perm"] is None:
+            state["perm"] = rng.permutation(len(train))
+        index = state["perm"][position * point.batch_size : (position + 1) * point.batch_size]
+        q, c, targets = train.batch(index, device)
+        model.train()
+        loss = weights(head_losses(model(pool, q, c), targets))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        state["step"] += 1
+        state["running"] += float(loss.detach())
+        if state["step"] % eval_interval == 0 or state["step"] >= max_steps:
+            model.eval()
+            val_loss = mean_loss(model, pool, val, np.sort(val_rng.choice(len(val), size=sample, replace=False)), device)
+            if val_loss < state["best_val"]:
+                state.update(best_val=val_loss, best_state=copy.deepcopy(model.state_dict()), bad=0)
+            else:
+                state["bad"] += 1
+            record = {"step": state["step"], "epoch": state["step"] / steps_per_epoch,
+                      "train_loss": state["running"] / eval_interval, "val_loss": val_loss}
+            state["history"].append(record)
+            state["running"] = 0.0
+            state["done"] = state["bad"] >= t.patience or state["step"] >= max_steps
+            _save(checkpoint, {"model": model.state_dict(), "weights": weights.state_dict(), "optimizer": optimizer.state_dict(),
+                               "rng": rng.bit_generator.state, "val_rng": val_rng.bit_generator.state,
+                               "torch_rng": torch.get_rng_state(), "state": state})
+            if on_evaluation is not None:
+                on_evaluation(record)
+    return TrainResult(point, state["best_state"], state["best_val"], state["history"], weights.alphas)
+
+
+def grid(training: TrainingConfig) -> list[GridPoint]:
+    return [GridPoint(b, lr) for b in training.batch_sizes for lr in training.learning_rates]

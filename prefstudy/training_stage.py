@@ -1,0 +1,107 @@
+"""Notebook 05's steps: one model = one supervision at one beta_train, grid-searched."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+import torch
+
+from .config import StudyConfig
+from .dataset import load_split
+from .evaluation import TestContext, evaluate, load_pmf
+from .model import PoolTensors, pool_tensors
+from .pool import TrajectoryPool
+from .posterior import exact_posterior, marginals
+from .preferences import PreferenceSpace
+from .train import Examples, TrainResult, build_model, grid, mean_loss, predict, train_one
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """``<supervision>_<beta>``: e.g. ``distribution_none``, ``noisy_distribution_0.5``."""
+
+    supervision: str
+    beta_name: str
+
+    @classmethod
+    def parse(cls, name: str) -> ModelSpec:
+        supervision, _, beta = name.rpartition("_")
+        return cls(supervision, beta)
+
+    @property
+    def name(self) -> str:
+        return f"{self.supervision}_{self.beta_name}"
+
+    @property
+    def beta(self) -> float | None:
+        return None if self.beta_name == "none" else float(self.beta_name)
+
+
+def split_examples(dataset_folder: Path, targets_folder: Path, split_name: str, spec: ModelSpec, space: PreferenceSpace, config: StudyConfig) -> Examples:
+    """Inputs (the choices of users at beta_train) and the supervision's targets."""
+    split = load_split(dataset_folder, split_name)
+    queries = split.example_queries()
+    choices = np.asarray(split.choices(spec.beta))
+    n_heads = len(space.head_sizes)
+    if spec.supervision == "single":
+        values = space.value_indices[np.asarray(split.example_preference)]
+        targets = [np.eye(k, dtype=np.float32)[values[:, n]] for n, k in enumerate(space.head_sizes)]
+    elif spec.supervision == "distribution":
+        targets, _ = load_pmf(targets_folder, None, split_name, n_heads)
+    elif spec.supervision == "noisy_distribution":
+        targets, _ = load_pmf(targets_folder, spec.beta, split_name, n_heads)
+    else:  # exact-posterior marginals under beta_train
+        costs = np.load(Path(dataset_folder) / "costs.npz")["costs"]
+        post = exact_posterior(np.asarray(split.queries), np.asarray(split.example_sequence), choices, costs, spec.beta, config.users.tau)
+        targets = marginals(post, space.value_indices, space.head_sizes)
+    return Examples(queries, choices, list(targets))
+
+
+def run_grid(
+    config: StudyConfig, spec: ModelSpec, pool: TrajectoryPool, train: Examples, val: Examples, space: PreferenceSpace,
+    folder: Path, on_evaluation: Callable[[dict], None] | None = None,
+) -> tuple[TrainResult, pd.DataFrame, PoolTensors, dict[str, pd.DataFrame]]:
+    """Train every grid point (resuming from checkpoints), select on the full validation loss.
+
+    Returns:
+        The selected result, one row per grid point, the pool tensors, and each grid point's
+        loss curves.
+    """
+    tensors = pool_tensors(pool.trajectories, config.training.with_state)
+    results, rows = [], []
+    for point in grid(config.training):
+        result = train_one(config, point, tensors, train, val, space.head_sizes, folder / f"checkpoint_{point.tag}.pt",
+                           config.seed, on_evaluation)
+        model = build_model(config, space.head_sizes, tensors)
+        model.load_state_dict(result.best_state)
+        model.eval()
+        full_val = mean_loss(model, tensors, val, np.arange(len(val)), "cpu")
+        results.append((full_val, result))
+        rows.append({"batch_size": point.batch_size, "learning_rate": point.learning_rate, "val_loss": full_val,
+                     "evaluations": len(result.history), "steps": result.history[-1]["step"],
+                     "epochs": round(result.history[-1]["epoch"], 3), "alphas": np.round(result.alphas, 3).tolist()})
+    best = min(results, key=lambda r: r[0])[1]
+    histories = {r.point.tag: history_frame(r) for _, r in results}
+    return best, pd.DataFrame(rows), tensors, histories
+
+
+def evaluate_trained(config: StudyConfig, spec: ModelSpec, result: TrainResult, tensors: PoolTensors, context: TestContext, space: PreferenceSpace, draws: int) -> pd.DataFrame:
+    """The selected model on the full test split at every beta_eval."""
+    model = build_model(config, space.head_sizes, tensors)
+    model.load_state_dict(result.best_state)
+    model.eval()
+    torch.set_num_threads(config.training.threads)
+    rows = []
+    queries = context.split.example_queries()
+    for beta_eval in context.levels:
+        values = predict(model, tensors, queries, context.split.choices(beta_eval), "cpu")
+        rows += evaluate(context, space.index_of(values), beta_eval, spec.name, config.seed, draws)
+    return pd.DataFrame(rows)
+
+
+def history_frame(result: TrainResult) -> pd.DataFrame:
+    return pd.DataFrame(result.history)

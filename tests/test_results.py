@@ -1,0 +1,47 @@
+import pandas as pd
+
+from prefstudy.claims import Cell, Claim, evaluate_claims, paper_claims, verdict
+from prefstudy.table import table1_cells, table1_latex, table1_markdown
+from tests.conftest import ROOT
+
+
+def rows(values):
+    return pd.DataFrame([{"model": m, "beta_eval": b, "metric": "TPR", "estimate": e, "low": e - h, "high": e + h, "n": 10}
+                         for (m, b), (e, h) in values.items()])
+
+
+def test_claim_evaluator_reads_the_right_cells():
+    table = rows({("PR", "none"): (0.9, 0.01), ("single_none", "none"): (0.5, 0.01), ("distribution_none", "none"): (0.89, 0.05),
+                  ("single_10", "10"): (0.6, 0.01), ("PR", "10"): (0.3, 0.01)})
+    claims = paper_claims()
+    result = evaluate_claims(table, claims).set_index("comparison").verdict
+    assert result["single_none @ β_eval=none (TPR) < PR @ β_eval=none (TPR)"] == "holds"
+    assert result["distribution_none @ β_eval=none (TPR) < PR @ β_eval=none (TPR)"] == "inconclusive"
+    assert result["single_10 @ β_eval=10 (TPR) >= PR @ β_eval=10 (TPR)"] == "holds"
+    assert result["single_1 @ β_eval=1 (TPR) >= PR @ β_eval=1 (TPR)"] == "not evaluated"
+    swapped = rows({("PR", "none"): (0.5, 0.01), ("single_none", "none"): (0.9, 0.01)})
+    one = [Claim("RQ1", "x", Cell("single_none", "none"), "<", Cell("PR", "none"))]
+    assert evaluate_claims(swapped, one).verdict.tolist() == ["does not hold"]
+
+
+def test_verdict_relations():
+    hi, lo, mid = (0.8, 0.75, 0.85), (0.2, 0.15, 0.25), (0.78, 0.7, 0.9)
+    assert verdict(">", hi, lo) == "holds" and verdict(">", lo, hi) == "does not hold" and verdict(">", hi, mid) == "inconclusive"
+    assert verdict("<", lo, hi) == "holds"
+    assert verdict(">=", hi, mid) == "holds" and verdict(">=", lo, hi) == "does not hold"
+    assert verdict("~", hi, mid) == "holds" and verdict("~", hi, lo) == "does not hold"
+
+
+def test_table1_layout_has_the_papers_rows_and_columns():
+    table = rows({("PR", "none"): (0.9, 0.01), ("single_10", "0.5"): (0.25, 0.02)})
+    cells = table1_cells(table)
+    assert len(cells) == 8 * 14 and sorted(cells.row.unique()) == list(range(1, 9))
+    markdown = table1_markdown(cells)
+    assert "| TPR | ∅ |" in markdown and "0.900 [0.890, 0.910]" in markdown and "(8) |" in markdown
+    latex = table1_latex(cells)
+    assert latex.count("\\cmidrule") == 6 and "\\beta_{eval}=\\emptyset" in latex and "\\bottomrule" in latex
+
+
+def test_readme_embeds_the_default_table_verbatim():
+    table = (ROOT / "figures/default/table1.md").read_text()
+    assert table.strip() in (ROOT / "README.md").read_text()
