@@ -83,3 +83,19 @@ def seen_unseen(rows: pd.DataFrame) -> pd.DataFrame:
 def table_matches(markdown: str, readme: str) -> bool:
     return markdown.strip() in readme
 
+
+
+def ceiling_table(rows: pd.DataFrame) -> pd.DataFrame:
+    """Each trained model's TPR beside two ceilings at the same beta_eval: the Bayes-optimal
+    predictor with the true beta_eval, and with the model's own beta_train (misspecified
+    wherever beta_train != beta_eval)."""
+    tpr = rows[rows.metric == "TPR"].set_index(["model", "beta_eval"]).estimate
+    out = []
+    for model in [m for _, _, m in TABLE1_COLUMNS[:11] if m in tpr.index.get_level_values(0)]:
+        beta_train = model.rpartition("_")[2]
+        for beta_eval in BETA_ORDER:
+            assumed = "Bayes-optimal" if beta_train == beta_eval else f"Bayes-optimal (assumes β={beta_train})"
+            out.append({"model": model, "beta_eval": beta_eval, "TPR": tpr.get((model, beta_eval)),
+                        "Bayes-optimal (true β)": tpr.get(("Bayes-optimal", beta_eval)),
+                        "Bayes-optimal (β_train)": tpr.get((assumed, beta_eval))})
+    return pd.DataFrame(out).set_index(["model", "beta_eval"]).round(3)

@@ -4,13 +4,18 @@ Every evaluation (each ``eval_every`` of an epoch, on a random ``val_sample`` of
 validation split) writes a checkpoint atomically: model, optimizer, loss weights, the best
 state so far, the early-stopping counter, the epoch's permutation and position, and the
 states of both random generators. A run that finds its checkpoint resumes from it and ends
-exactly where an uninterrupted run would (CPU, deterministic algorithms).
+exactly where an uninterrupted run would (CPU, deterministic algorithms). A checkpoint of
+another run (a changed config, grid point, seed or dataset) is not resumed: training starts
+over and replaces it. On CUDA, LSTM kernels are not bit-deterministic, so a resumed GPU run
+matches an uninterrupted one only up to floating-point noise.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import io
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -146,8 +151,10 @@ def train_one(
     max_steps = max(1, round(t.max_epochs * steps_per_epoch))
     sample = max(1, round(t.val_sample * len(val)))
     state = {"step": 0, "best_val": math.inf, "best_state": None, "bad": 0, "history": [], "perm": None, "done": False, "running": 0.0}
-    if checkpoint.exists():
-        saved = load_checkpoint(checkpoint)
+    # a checkpoint resumes only the run that wrote it: same training config, grid point, seed and data sizes
+    key = json.dumps([dataclasses.asdict(t), dataclasses.asdict(point), seed, len(train), len(val), list(head_sizes)], sort_keys=True)
+    saved = load_checkpoint(checkpoint) if checkpoint.exists() else None
+    if saved is not None and saved.get("key") == key:
         model.load_state_dict(saved["model"])
         weights.load_state_dict(saved["weights"])
         optimizer.load_state_dict(saved["optimizer"])
@@ -181,7 +188,7 @@ def train_one(
             state["history"].append(record)
             state["running"] = 0.0
             state["done"] = state["bad"] >= t.patience or state["step"] >= max_steps
-            _save(checkpoint, {"model": model.state_dict(), "weights": weights.state_dict(), "optimizer": optimizer.state_dict(),
+            _save(checkpoint, {"key": key, "model": model.state_dict(), "weights": weights.state_dict(), "optimizer": optimizer.state_dict(),
                                "rng": rng.bit_generator.state, "val_rng": val_rng.bit_generator.state,
                                "torch_rng": torch.get_rng_state(), "state": state})
             if on_evaluation is not None:

@@ -10,8 +10,8 @@ import pytest
 from prefstudy.artifacts import read_manifest
 from prefstudy.config import load_config
 from prefstudy.errors import ArtifactError
-from prefstudy.runner import publishable
-from prefstudy.stages import STAGES, Stage, is_fresh
+from prefstudy.runner import executed_name, publishable
+from prefstudy.stages import STAGES, Stage, is_fresh, variant_names
 from tests.conftest import ROOT
 
 
@@ -36,8 +36,9 @@ def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
     monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))
     config = load_config(ROOT / "configs/smoke.yaml")
     for spec in STAGES:
-        assert (tmp / "runs/smoke" / spec.notebook).is_file()
-        assert is_fresh(config, spec.id)
+        for variant in variant_names(config, spec):
+            assert (tmp / "runs/smoke" / executed_name(spec, variant)).is_file()
+            assert is_fresh(config, spec.id, variant)
     domain = read_manifest("smoke", "01_pddl_domain")["summary"]
     assert domain == {"episodes": 1, "preferences": 27, "pddl_files": 85, "habitat_solution_skills": 11}
     pool = read_manifest("smoke", "02_trajectory_pool")["summary"]
@@ -72,6 +73,21 @@ def test_trained_models_respect_the_bayes_ceiling(smoke_chain):
     assert (tmp / "figures/smoke/table1.tex").read_text().startswith("\\begin{tabular}")
     assert (tmp / "figures/smoke/table1_heatmap.png").stat().st_size > 10_000
     assert not list((ROOT / "notebooks").glob("*.ipynb.tmp*"))
+
+
+def test_each_preferences_optimal_plan_is_the_pools_best_for_it(smoke_chain):
+    from prefstudy.pool import load_pool
+    from prefstudy.preferences import cost_matrix, preference_space
+
+    tmp, _ = smoke_chain
+    config = load_config(ROOT / "configs/smoke.yaml")
+    space = preference_space(config)
+    pool = load_pool(tmp / "data/smoke/02_trajectory_pool/trajectory_pool.json")
+    costs = cost_matrix(pool.feature_matrix(space), space)
+    for e, optimal in enumerate(pool.optimal):
+        mine = pool.episode_index == e
+        for p, t in enumerate(optimal):
+            assert costs[t, p] == pytest.approx(costs[mine, p].min()), space.label(p)
 
 
 def test_second_run_skips_fresh_stages_and_force_reruns(smoke_chain):

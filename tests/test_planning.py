@@ -1,5 +1,6 @@
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -138,3 +139,23 @@ def test_plan_parsing_and_trajectory_json(tmp_path):
     (tmp_path / "worse.json").write_text("{")
     with pytest.raises(Exception, match="worse.json: not valid JSON"):
         read_trajectory_json(tmp_path / "worse.json", episode)
+
+
+def test_symk_optimal_cost_matches_fast_downward_astar(tiny_config, tmp_path):
+    """An independent planner finds the same optimal cost as SymK on a compiled problem:
+    Fast Downward from up-fast-downward, A* with the blind heuristic (the universal
+    preconditions become axioms, which LM-cut refuses)."""
+    import subprocess
+    import sys
+
+    import up_fast_downward
+
+    driver = Path(up_fast_downward.__file__).parent / "downward" / "fast-downward.py"
+    for preference in (0, 1):
+        task = planning_task(Episode("e", ("cab_push_point_5",)), preference_space(tiny_config), preference, tiny_config.planner)
+        (tmp_path / "d.pddl").write_text(task.domain)
+        (tmp_path / "p.pddl").write_text(task.problem)
+        subprocess.run([sys.executable, str(driver), "--plan-file", str(tmp_path / "fd_plan"), str(tmp_path / "d.pddl"),
+                        str(tmp_path / "p.pddl"), "--search", "astar(blind())"], cwd=tmp_path, capture_output=True, check=True, timeout=120)
+        _, fd_cost = parse_plan((tmp_path / "fd_plan").read_text())
+        assert fd_cost == SymKPlanner().solve(task, 1, 60).costs[0]

@@ -114,6 +114,8 @@ def test_interrupted_training_resumes_to_the_same_result(tmp_path):
         train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=3, on_evaluation=stop_after(5))
     resumed = train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=3)
     assert resumed.history == whole.history
+    other_seed = train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=4)
+    assert other_seed.history != whole.history  # another run's checkpoint is not resumed
     for key, value in whole.best_state.items():
         assert torch.equal(value, resumed.best_state[key])
 
