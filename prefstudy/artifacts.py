@@ -82,12 +82,17 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+
+
 def data_root() -> Path:
-    return Path(os.environ.get(DATA_ROOT_ENV, "data"))
+    """``$PREFSTUDY_DATA``, else the project's ``data/`` (wherever the caller's cwd is)."""
+    return Path(os.environ.get(DATA_ROOT_ENV, PROJECT_ROOT / "data"))
 
 
 def figures_root() -> Path:
-    return Path(os.environ.get(FIGURES_ROOT_ENV, "figures"))
+    """``$PREFSTUDY_FIGURES``, else the project's ``figures/``."""
+    return Path(os.environ.get(FIGURES_ROOT_ENV, PROJECT_ROOT / "figures"))
 
 
 def stage_dir(config_name: str, stage: str) -> Path:

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .kitchen import BOWL, FRUIT, RECEPTACLES, TARGETS, Episode, closed_fact, opened_fact
+from .trajectory import Trajectory
 
 
 @dataclass(frozen=True)
@@ -104,3 +105,19 @@ FEATURES = {
 def feature_indicators(feature: str, episode: Episode) -> tuple[float, list[Indicator]]:
     """The offset and indicator terms of ``feature`` for ``episode``."""
     return FEATURES[feature](episode)
+
+
+def trajectory_features(trajectory: Trajectory) -> dict[str, float]:
+    """The value of every feature for one trajectory (what the indicators above sum to)."""
+    final = set(trajectory.steps[-1].state) if trajectory.steps else set()
+    n_open = sum(f"opened_{'fridge' if r.startswith('fridge') else 'cab'}({r})" in final for r in RECEPTACLES)
+    operated = {a[1][0] for a in trajectory.actions if a[0].startswith(("open_", "close_"))}
+    places = [a[1][0] for a in trajectory.actions if a[0] == "place"]
+    fruit_first = places and places[0] == FRUIT
+    r = len(RECEPTACLES)
+    return {
+        "receptacles_open": (2 * n_open - r) / r,
+        "receptacles_operated": 2 * len(operated) / r - 1,
+        "fruit_before_bowl": 1.0 if fruit_first else -1.0,
+    }
+

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
+from .artifacts import PROJECT_ROOT
 from .config import StudyConfig, load_config
-
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
 
 
 def open_study(config: str) -> StudyConfig:

@@ -19,6 +19,7 @@ from .artifacts import atomic_write_text
 from .compile import PlanningTask
 from .config import StudyConfig
 from .errors import PlanningError, PrefstudyError
+from .features import trajectory_features
 from .kitchen import Episode
 from .planner import PLANNERS, PlannerResult, solve_all
 from .preferences import PreferenceSpace
@@ -28,7 +29,6 @@ from .trajectory import (
     ground_for_pddl,
     replay,
     to_habitat_vocabulary,
-    trajectory_features,
     write_trajectory_json,
 )
 from .validate import UPValidator

@@ -16,12 +16,11 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from .artifacts import atomic_write_text
+from .artifacts import PROJECT_ROOT, atomic_write_text
 from .config import load_config
 from .errors import PrefstudyError
 from .stages import STAGES, is_fresh, variant_names
 
-PROJECT_ROOT = Path(__file__).resolve().parent.parent
 NOTEBOOKS = PROJECT_ROOT / "notebooks"
 
 
@@ -117,6 +116,9 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
     config = load_config(config_path)
     stages = _select(start, stop)
     runs_dir = runs_root / config.name
+    # the notebooks run in the project root: hand them a path that holds there
+    resolved = Path(config_path).resolve()
+    config_path = resolved.relative_to(PROJECT_ROOT) if resolved.is_relative_to(PROJECT_ROOT) else resolved
     for spec in stages:
         variants = variant_names(config, spec)
         workers = config.training.parallel if spec.variants else 1

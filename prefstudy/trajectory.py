@@ -13,8 +13,6 @@ from pathlib import Path
 
 from .errors import PlanningError, PrefstudyError
 from .kitchen import (
-    OBJECTS,
-    RECEPTACLES,
     Episode,
     State,
     apply_action,
@@ -161,19 +159,3 @@ def read_trajectory_json(path: Path, episode: Episode) -> Trajectory:
         if recorded is not None and sorted(pddl_name(f) for f in recorded) != list(replayed.state):
             raise PrefstudyError(f"{path}: step {i}: recorded state differs from the replayed one")
     return trajectory
-
-
-def trajectory_features(trajectory: Trajectory) -> dict[str, float]:
-    """The raw feature values of :mod:`prefstudy.features` for one trajectory."""
-    final = set(trajectory.steps[-1].state) if trajectory.steps else set()
-    n_open = sum(f"opened_{'fridge' if r.startswith('fridge') else 'cab'}({r})" in final for r in RECEPTACLES)
-    operated = {a[1][0] for a in trajectory.actions if a[0].startswith(("open_", "close_"))}
-    places = [a[1][0] for a in trajectory.actions if a[0] == "place"]
-    fruit_first = places and places[0] == OBJECTS[1]
-    r = len(RECEPTACLES)
-    return {
-        "receptacles_open": (2 * n_open - r) / r,
-        "receptacles_operated": 2 * len(operated) / r - 1,
-        "fruit_before_bowl": 1.0 if fruit_first else -1.0,
-    }
-

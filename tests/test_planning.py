@@ -6,6 +6,7 @@ import pytest
 
 from prefstudy.compile import planning_task, study_episodes
 from prefstudy.errors import PlanningError
+from prefstudy.features import trajectory_features
 from prefstudy.kitchen import Episode, habitat_solution
 from prefstudy.planner import SymKPlanner, parse_plan, solve_all, task_hash
 from prefstudy.pool import assemble_pool, load_pool, plan_pool, save_pool
@@ -15,7 +16,6 @@ from prefstudy.trajectory import (
     read_trajectory_json,
     replay,
     to_habitat_vocabulary,
-    trajectory_features,
     write_trajectory_json,
 )
 from prefstudy.validate import UPValidator
@@ -159,3 +159,24 @@ def test_symk_optimal_cost_matches_fast_downward_astar(tiny_config, tmp_path):
                         str(tmp_path / "p.pddl"), "--search", "astar(blind())"], cwd=tmp_path, capture_output=True, check=True, timeout=120)
         _, fd_cost = parse_plan((tmp_path / "fd_plan").read_text())
         assert fd_cost == SymKPlanner().solve(task, 1, 60).costs[0]
+
+
+def test_compiled_costs_agree_with_the_feature_code_on_the_whole_space(write_config):
+    """The compilation (soft goals, end phase) and prefstudy.features are two implementations
+    of the same costs: planner cost = path units + W * scale * sum_n (w_n f_n + |w_n|)."""
+    from prefstudy.config import load_config
+
+    config = load_config(write_config("episodes:\n  initially_open: [[cab_push_point_6, fridge_push_point]]\n", "full"))
+    space = preference_space(config)
+    planner = config.planner
+    episode = study_episodes(config)[0]
+    units = planner.preference_weight * planner.cost_scale
+    for p in (0, 8, 13, 18, 26):
+        result = SymKPlanner().solve(planning_task(episode, space, p, planner), 2, 120)
+        for plan, cost in zip(result.plans, result.costs):
+            trajectory = replay(episode, to_habitat_vocabulary(plan))
+            path = sum(math.ceil(planner.cost_scale * s.cost - 1e-9) for s in trajectory.steps)
+            features = trajectory_features(trajectory)
+            weights = space.weights[p]
+            preference = sum(w * features[f] + abs(w) for w, f in zip(weights, space.features))
+            assert cost == path + round(units * preference), space.label(p)

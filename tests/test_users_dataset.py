@@ -10,10 +10,11 @@ from prefstudy.dataset import (
     split_preferences,
 )
 from prefstudy.errors import ConfigError
+from prefstudy.features import trajectory_features
 from prefstudy.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode
 from prefstudy.preferences import cost_matrix, preference_space
 from prefstudy.targets import answer_codes, consistent_set_sizes
-from prefstudy.trajectory import replay, trajectory_features
+from prefstudy.trajectory import replay
 from prefstudy.users import NONE, A, B, choice_probabilities, noise_free_choices, sample_choices
 from tests.conftest import ROOT
 
