@@ -139,7 +139,8 @@ def train_one(
     t = config.training
     device = t.device
     torch.set_num_threads(t.threads)
-    torch.use_deterministic_algorithms(True)
+    # deterministic kernels on the CPU; on CUDA, enforcing them makes cuBLAS/cuDNN LSTMs raise
+    torch.use_deterministic_algorithms(device == "cpu")
     torch.manual_seed(seed)
     model = build_model(config, head_sizes, pool).to(device)
     weights = UncertaintyWeights(len(head_sizes)).to(device)
