@@ -5,7 +5,7 @@ validation split) writes a checkpoint atomically: model, optimizer, loss weights
 state so far, the early-stopping counter, the epoch's permutation and position, and the
 states of both random generators. A run that finds its checkpoint resumes from it and ends
 exactly where an uninterrupted run would (CPU, deterministic algorithms). A checkpoint of
-another run (a changed config, grid point, seed or dataset) is not resumed: training starts
+another run (a changed config, grid point, seed, or any input or target) is not resumed: training starts
 over and replaces it. On CUDA, LSTM kernels are not bit-deterministic, so a resumed GPU run
 matches an uninterrupted one only up to floating-point noise.
 """
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import io
 import json
 import math
@@ -45,6 +46,13 @@ class Examples:
 
     def __len__(self) -> int:
         return len(self.choices)
+
+    def fingerprint(self) -> str:
+        """SHA-256 of every input and target (a checkpoint resumes only on the same data)."""
+        digest = hashlib.sha256()
+        for array in (self.queries, self.choices, *self.targets):
+            digest.update(np.ascontiguousarray(array).tobytes())
+        return digest.hexdigest()
 
     def batch(self, index: np.ndarray, device: str) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
         q = torch.as_tensor(np.asarray(self.queries[index], dtype=np.int64), device=device)
@@ -152,8 +160,9 @@ def train_one(
     max_steps = max(1, round(t.max_epochs * steps_per_epoch))
     sample = max(1, round(t.val_sample * len(val)))
     state = {"step": 0, "best_val": math.inf, "best_state": None, "bad": 0, "history": [], "perm": None, "done": False, "running": 0.0}
-    # a checkpoint resumes only the run that wrote it: same training config, grid point, seed and data sizes
-    key = json.dumps([dataclasses.asdict(t), dataclasses.asdict(point), seed, len(train), len(val), list(head_sizes)], sort_keys=True)
+    # a checkpoint resumes only the run that wrote it: same training config, grid point, seed and data
+    key = json.dumps([dataclasses.asdict(t), dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(),
+                      list(head_sizes)], sort_keys=True)
     saved = load_checkpoint(checkpoint) if checkpoint.exists() else None
     if saved is not None and saved.get("key") == key:
         model.load_state_dict(saved["model"])

@@ -116,6 +116,9 @@ def test_interrupted_training_resumes_to_the_same_result(tmp_path):
     assert resumed.history == whole.history
     other_seed = train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=4)
     assert other_seed.history != whole.history  # another run's checkpoint is not resumed
+    other_data, _ = tiny_examples(seed=2)
+    fresh = train_one(config, point, pool, other_data, other_data, HEADS, tmp_path / "whole.pt", seed=3)
+    assert fresh.history != whole.history  # nor is one trained on other data
     for key, value in whole.best_state.items():
         assert torch.equal(value, resumed.best_state[key])
 
