@@ -114,13 +114,15 @@ def pool_histograms(lengths: np.ndarray, costs: np.ndarray, episodes: np.ndarray
 
 
 
-def query_figure(trajectory_a: Trajectory, trajectory_b: Trajectory, title: str) -> Figure:
-    """A query as a user sees it: two storyboards side by side, "which would you prefer?"."""
-    fig, axes = plt.subplots(1, 2, figsize=(6.6, 3.3))
-    draw_storyboard(axes[0], trajectory_a, "A")
-    draw_storyboard(axes[1], trajectory_b, "B")
-    fig.suptitle(title, fontsize=8)
-    fig.tight_layout()
+def query_figure(queries: list[tuple[Trajectory, Trajectory, str]]) -> Figure:
+    """Queries as a user sees them: per row, two storyboards side by side and the question."""
+    fig, axes = plt.subplots(len(queries), 2, figsize=(6.6, 3.6 * len(queries)), squeeze=False)
+    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.9, wspace=0.05, hspace=0.55)
+    for row, (trajectory_a, trajectory_b, title) in zip(axes, queries):
+        draw_storyboard(row[0], trajectory_a, "A")
+        draw_storyboard(row[1], trajectory_b, "B")
+        top = row[0].get_position().y1
+        fig.text(0.5, top + 0.12 / len(queries), title, ha="center", fontsize=8)
     return fig
 
 

@@ -80,10 +80,6 @@ def seen_unseen(rows: pd.DataFrame) -> pd.DataFrame:
     return part.pivot_table(index=["model", "beta_eval"], columns="metric", values="estimate").round(3)
 
 
-def table_matches(markdown: str, readme: str) -> bool:
-    return markdown.strip() in readme
-
-
 
 def ceiling_table(rows: pd.DataFrame) -> pd.DataFrame:
     """Each trained model's TPR beside two ceilings at the same beta_eval: the Bayes-optimal

@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import torch
 
+from .artifacts import load_npz
 from .config import StudyConfig
 from .dataset import load_split
 from .evaluation import TestContext, evaluate, load_pmf
@@ -55,7 +56,7 @@ def split_examples(dataset_folder: Path, targets_folder: Path, split_name: str, 
     elif spec.supervision == "noisy_distribution":
         targets, _ = load_pmf(targets_folder, spec.beta, split_name, n_heads)
     else:  # exact-posterior marginals under beta_train
-        costs = np.load(Path(dataset_folder) / "costs.npz")["costs"]
+        costs = np.asarray(load_npz(Path(dataset_folder) / "costs.npz")["costs"])
         post = exact_posterior(np.asarray(split.queries), np.asarray(split.example_sequence), choices, costs, spec.beta, config.users.tau)
         targets = marginals(post, space.value_indices, space.head_sizes)
     return Examples(queries, choices, list(targets))

@@ -54,11 +54,9 @@ def noise_free_choices(cost_a: np.ndarray, cost_b: np.ndarray, tau: float) -> np
 
 def sample_choices(cost_a: np.ndarray, cost_b: np.ndarray, beta: float, tau: float, rng: np.random.Generator) -> np.ndarray:
     """Noisy-rational choices drawn from :func:`choice_probabilities`, dtype int8."""
-    diff = np.asarray(cost_b, dtype=np.float64) - np.asarray(cost_a, dtype=np.float64)
-    p_a = _sigmoid(beta * (diff - tau))
-    p_b = _sigmoid(beta * (-diff - tau))
-    u = rng.random(diff.shape)
-    return np.where(u < p_a, A, np.where(u < p_a + p_b, B, NONE)).astype(np.int8)
+    probs = choice_probabilities(cost_a, cost_b, beta, tau)
+    u = rng.random(probs.shape[:-1])
+    return np.where(u < probs[..., A], A, np.where(u < probs[..., A] + probs[..., B], B, NONE)).astype(np.int8)
 
 
 def beta_label(beta: float | None) -> str:

@@ -6,6 +6,7 @@ from prefstudy.dataset import (
     SPLITS,
     build_dataset,
     episode_pairs,
+    example_queries,
     load_split,
     split_preferences,
 )
@@ -106,6 +107,10 @@ def test_splits_are_disjoint_and_deterministic(tmp_path, write_config):
         clean = noise_free_choices(costs[s.example_queries()[..., 0], s.example_preference[:, None]],
                                    costs[s.example_queries()[..., 1], s.example_preference[:, None]], config.users.tau)
         assert (np.asarray(s.choices(None)) == clean).all()
+    shown = example_queries(splits["test"], tuple(range(len(episode_index))), space, 2)
+    first = splits["test"].queries[0]
+    assert [(a, b) for a, b, _ in shown] == [tuple(first[0]), tuple(first[1])]
+    assert shown[0][2].startswith(f"Which would you prefer?  A user who wants {space.label(int(splits['test'].example_preference[0]))}")
     train_values = space.value_indices[splits["train"].preferences]
     assert all(len(set(train_values[:, n])) == 3 for n in range(3))
 
