@@ -18,6 +18,7 @@ import numpy as np
 
 from prefstudy.config import load_config
 from prefstudy.dataset import build_dataset
+from prefstudy.users import ChoiceModel
 from prefstudy.preferences import preference_space
 
 
@@ -26,7 +27,7 @@ def measure(config, episode_index, costs):
     with tempfile.TemporaryDirectory() as tmp:
         tracemalloc.start()
         start = time.perf_counter()
-        sizes = build_dataset(Path(tmp), episode_index, costs, space, config)
+        sizes = build_dataset(Path(tmp), episode_index, costs, space, config, ChoiceModel(config.users.tau))
         elapsed = time.perf_counter() - start
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()

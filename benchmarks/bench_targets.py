@@ -16,6 +16,7 @@ import numpy as np
 
 from prefstudy.config import load_config
 from prefstudy.dataset import build_dataset, load_split
+from prefstudy.users import ChoiceModel
 from prefstudy.posterior import exact_posterior
 from prefstudy.preferences import preference_space
 from prefstudy.targets import group_ids, pmf_targets
@@ -24,7 +25,7 @@ from prefstudy.targets import group_ids, pmf_targets
 def measure(config, costs, episode_index):
     space = preference_space(config)
     with tempfile.TemporaryDirectory() as tmp:
-        build_dataset(Path(tmp), episode_index, costs, space, config)
+        build_dataset(Path(tmp), episode_index, costs, space, config, ChoiceModel(config.users.tau))
         train = load_split(Path(tmp), "train")
         test = load_split(Path(tmp), "test")
         queries = train.example_queries()

@@ -77,11 +77,21 @@ class PlannerConfig:
 
 @dataclass(frozen=True)
 class UsersConfig:
-    """Simulated users: the noisy-rational betas (the paper's 10, 1, 0.5; the noise-free user
-    is always simulated too) and the indifference margin ``tau`` of the choice model."""
+    """Simulated users (:mod:`prefstudy.users`).
+
+    ``betas``: the noisy-rational levels (the paper's 10, 1, 0.5; the noise-free user is always
+    simulated too). ``tau``: the indifference margin in cost units (a noise-free user says "no
+    preference" when costs differ by at most tau). ``kappa``: the scale of the costs noisy users
+    see — the paper does not state it; ``fit`` (the default) fits it by least squares to the
+    paper's PR column (``prefstudy/reference/paper_pr_column.csv``) in stage 03, a number fixes
+    it (``1.0`` is the data before calibration existed). ``choice_model``: ``three_outcome``
+    (ours, with "no preference") or ``boltzmann_two`` (the paper's literal two-option model).
+    """
 
     betas: tuple[float, ...] = (10.0, 1.0, 0.5)
     tau: float = field(default=0.1, metadata=_range(0))
+    kappa: float | str = "fit"
+    choice_model: str = field(default="three_outcome", metadata=_range(choices=("three_outcome", "boltzmann_two")))
 
 
 @dataclass(frozen=True)
@@ -101,6 +111,8 @@ class DatasetConfig:
 
 
 BETA_NAMES = ("none", "10", "1", "0.5")
+ARCHITECTURES = ("concat", "set", "compositional")
+SUPERVISIONS = ("single", "distribution", "noisy_distribution", "posterior")
 PAPER_MODELS = (
     *(f"single_{b}" for b in BETA_NAMES),
     *(f"distribution_{b}" for b in BETA_NAMES),
@@ -112,17 +124,25 @@ PAPER_MODELS = (
 class TrainingConfig:
     """Model architecture, the grid search and early stopping (paper Sec. IV-B, IV-C).
 
-    ``models``: which to train, named ``<supervision>_<beta_train>`` with supervision
+    ``models``: which to train, named ``[<architecture>_]<supervision>_<beta_train>`` with
+    architecture ``concat`` (the paper's), ``set`` (order-invariant) or ``compositional`` (a
+    posterior over P from learned features, see :mod:`prefstudy.model`; ``features`` is its d)
+    — a name without one takes ``architecture`` — and supervision
     ``single`` (cross-entropy to V), ``distribution`` (KL to the noise-free PMF),
     ``noisy_distribution`` (KL to the PMF of the noisy sequences) or ``posterior`` (KL to the
     exact posterior's marginals, an option), and beta_train ``none``, ``10``, ``1``, ``0.5``
     (any beta of ``users.betas``). Early stopping: ``patience`` successive evaluations without
-    a lower validation loss, one evaluation every ``eval_every`` of an epoch on a random
-    ``val_sample`` of the validation split. ``parallel`` models train at once, each on
+    a better validation score, one evaluation every ``eval_every`` of an epoch on a random
+    ``val_sample`` of the validation split; ``selection`` is that score and picks the grid
+    point: ``loss`` (the paper's) or ``tpr`` (validation TPR with users at the model's
+    beta_train). ``parallel`` models train at once, each on
     ``threads`` CPU threads (or on ``device: cuda``).
     """
 
     models: tuple[str, ...] = PAPER_MODELS
+    architecture: str = field(default="concat", metadata=_range(choices=ARCHITECTURES))
+    features: int = field(default=8, metadata=_range(1, 4096))
+    selection: str = field(default="loss", metadata=_range(choices=("loss", "tpr")))
     embedding: int = field(default=16, metadata=_range(1, 4096))
     hidden: int = field(default=32, metadata=_range(1, 4096))
     choice_embedding: int = field(default=8, metadata=_range(1, 4096))
@@ -190,8 +210,15 @@ def _convert(tp: Any, value: Any, key: str, file: str) -> Any:
     if origin in (types.UnionType, typing.Union):
         if value is None and type(None) in typing.get_args(tp):
             return None
-        (inner,) = [a for a in typing.get_args(tp) if a is not type(None)]
-        return _convert(inner, value, key, file)
+        inner = [a for a in typing.get_args(tp) if a is not type(None)]
+        for option in inner[:-1]:
+            try:
+                return _convert(option, value, key, file)
+            except ConfigError:
+                continue
+        if len(inner) > 1 and not isinstance(value, (int, float, str)):
+            fail(f"expected {_type_name(tp)}, got {value!r}")
+        return _convert(inner[-1], value, key, file)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             fail(f"expected a mapping, got {value!r}")
@@ -251,6 +278,9 @@ def _validate(config: StudyConfig, file: str) -> None:
         for value, weight in sub.values.items():
             if not -1.0 <= weight <= 1.0:
                 raise ConfigError(f"{file}: key 'preferences.{name}.values.{value}': weight {weight} must lie in [-1, 1]")
+    kappa = config.users.kappa
+    if (isinstance(kappa, str) and kappa != "fit") or (isinstance(kappa, float) and not kappa > 0):
+        raise ConfigError(f"{file}: key 'users.kappa': {kappa!r} must be 'fit' or a number > 0")
     for i, beta in enumerate(config.users.betas):
         if not beta > 0:
             raise ConfigError(f"{file}: key 'users.betas[{i}]': beta {beta} must be > 0 (the noise-free user is always included)")
@@ -258,13 +288,13 @@ def _validate(config: StudyConfig, file: str) -> None:
     if len(fractions) != 3 or any(f <= 0 for f in fractions) or abs(sum(fractions) - 1) > 1e-9:
         raise ConfigError(f"{file}: key 'dataset.fractions': give three positive fractions (train, val, test) summing to 1")
     betas = {f"{b:g}" for b in config.users.betas} | {"none"}
-    supervisions = ("single", "distribution", "noisy_distribution", "posterior")
     for i, model in enumerate(config.training.models):
-        supervision, _, beta = model.rpartition("_")
-        if supervision not in supervisions or beta not in betas or (supervision == "noisy_distribution" and beta == "none"):
+        _, supervision, beta = split_model_name(model, config.training.architecture)
+        if supervision not in SUPERVISIONS or beta not in betas or (supervision == "noisy_distribution" and beta == "none"):
             raise ConfigError(
-                f"{file}: key 'training.models[{i}]': {model!r} is not <supervision>_<beta>; supervision one of "
-                f"{', '.join(supervisions)}, beta one of {', '.join(sorted(betas))} (noisy_distribution needs a noisy beta)"
+                f"{file}: key 'training.models[{i}]': {model!r} is not [<architecture>_]<supervision>_<beta>; architecture one of "
+                f"{', '.join(ARCHITECTURES)}, supervision one of {', '.join(SUPERVISIONS)}, beta one of {', '.join(sorted(betas))} "
+                "(noisy_distribution needs a noisy beta)"
             )
     for key in ("batch_sizes", "learning_rates"):
         values = getattr(config.training, key)
@@ -276,6 +306,15 @@ def _validate(config: StudyConfig, file: str) -> None:
                 raise ConfigError(
                     f"{file}: key 'episodes.initially_open[{i}]': unknown receptacle {r!r}; allowed: {', '.join(RECEPTACLES)}"
                 )
+
+
+def split_model_name(name: str, default_architecture: str = "concat") -> tuple[str, str, str]:
+    """``[<architecture>_]<supervision>_<beta>`` -> (architecture, supervision, beta name)."""
+    rest, _, beta = name.rpartition("_")
+    architecture, _, tail = rest.partition("_")
+    if architecture in ARCHITECTURES and tail:
+        return architecture, tail, beta
+    return default_architecture, rest, beta
 
 
 def load_config(path: str | Path) -> StudyConfig:

@@ -19,17 +19,19 @@ Example m = (sequence s, preference index j, replicate r) sits at
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from .artifacts import atomic_save_npz, load_npz
+from .artifacts import atomic_save_npz, atomic_write_json, load_npz
 from .config import StudyConfig
 from .errors import ArtifactError
 from .preferences import PreferenceSpace
-from .users import noise_free_choices, sample_choices
+from .users import ChoiceModel, noise_free_choices, sample_choices
 
 SPLITS = ("train", "val", "test")
 
@@ -94,17 +96,47 @@ def split_pairs(pairs: np.ndarray, config: StudyConfig) -> dict[str, np.ndarray]
     return parts
 
 
-def sequences_per_split(preferences: dict[str, np.ndarray], config: StudyConfig) -> dict[str, int]:
-    """Sequences per split so that M = sum_s n_seq_s * P_s * replicates is close to ``examples``."""
+def sequences_per_split(space: PreferenceSpace, config: StudyConfig) -> dict[str, int]:
+    """Sequences per split: M = sum_s n_seq_s * P_s * replicates is close to ``examples``
+    with the preference-disjoint split's P_s (the paper's). Both splits get these same
+    numbers of sequences, so that comparing them isolates the split; under ``split: pairs``
+    every split has all of P, so its M is larger by |P| / P_s."""
     d = config.dataset
+    disjoint = [s.stop - s.start for s in _cut(space.size, d.fractions)]
     return {
-        name: max(1, round(frac * d.examples / (len(preferences[name]) * d.replicates)))
-        for name, frac in zip(SPLITS, d.fractions)
+        name: max(1, round(frac * d.examples / (max(1, p) * d.replicates)))
+        for name, frac, p in zip(SPLITS, d.fractions, disjoint)
     }
 
 
+def split_queries(split: int, pairs: np.ndarray, n_sequences: int, config: StudyConfig) -> np.ndarray:
+    """A split's query sequences, shape (n_seq, L, 2): L pairs each, each shown in a random order."""
+    L = config.dataset.queries
+    rng = _rng(config, 2, split)
+    chosen = pairs[rng.integers(len(pairs), size=(n_sequences, L))]  # (n_seq, L, 2)
+    flip = rng.random((n_sequences, L)) < 0.5  # show each pair in a random order
+    return np.where(flip[..., None], chosen[..., ::-1], chosen).astype(np.int32)
+
+
+def calibration_examples(pool_episode_index: np.ndarray, costs: np.ndarray, space: PreferenceSpace, config: StudyConfig,
+                       size: int = 10_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Noise-free examples of the **train** split for the kappa calibration (never test).
+
+    Returns:
+        ``sequences`` (n_seq, L, 2), ``example_sequence`` (m,) and ``example_preference`` (m,)
+        of at most ``size`` examples, a seeded sample of the split's (sequence, preference) grid.
+    """
+    preferences = split_preferences(space, config)["train"]
+    pairs = split_pairs(episode_pairs(pool_episode_index), config)["train"]
+    sequences = split_queries(0, pairs, sequences_per_split(space, config)["train"], config)
+    total = len(sequences) * len(preferences)
+    pick = np.sort(_rng(config, 5).choice(total, size=min(size, total), replace=False))
+    return sequences, (pick // len(preferences)).astype(np.int64), preferences[pick % len(preferences)].astype(np.int64)
+
+
 def build_split(
-    split: int, pairs: np.ndarray, preferences: np.ndarray, n_sequences: int, costs: np.ndarray, config: StudyConfig
+    split: int, pairs: np.ndarray, preferences: np.ndarray, n_sequences: int, costs: np.ndarray, config: StudyConfig,
+    choice: ChoiceModel,
 ) -> dict[str, np.ndarray]:
     """One split's arrays (see the module docstring), vectorised over examples.
 
@@ -114,12 +146,10 @@ def build_split(
         preferences: shape (P_s,), the split's preference ids.
         n_sequences: number of query sequences.
         costs: shape (T, |P|), the cost of every trajectory under every preference.
+        choice: the users' choice model (kappa resolved).
     """
     L, R = config.dataset.queries, config.dataset.replicates
-    rng = _rng(config, 2, split)
-    chosen = pairs[rng.integers(len(pairs), size=(n_sequences, L))]  # (n_seq, L, 2)
-    flip = rng.random((n_sequences, L)) < 0.5  # show each pair in a random order
-    queries = np.where(flip[..., None], chosen[..., ::-1], chosen).astype(np.int32)
+    queries = split_queries(split, pairs, n_sequences, config)
     # (n_seq, P_s, L): cost of a and b under each preference of the split
     cost_a = costs[queries[..., 0]][..., preferences].transpose(0, 2, 1)
     cost_b = costs[queries[..., 1]][..., preferences].transpose(0, 2, 1)
@@ -130,23 +160,25 @@ def build_split(
         "example_sequence": np.repeat(np.arange(n_sequences, dtype=np.int32), len(preferences) * R),
         "example_preference": np.tile(np.repeat(preferences.astype(np.int16), R), n_sequences),
     }
-    tau = config.users.tau
-    out[choice_key(None)] = np.repeat(noise_free_choices(cost_a, cost_b, tau), R, axis=1).reshape(n_ex, L)
+    out[choice_key(None)] = np.repeat(noise_free_choices(cost_a, cost_b, choice.tau), R, axis=1).reshape(n_ex, L)
     for b, beta in enumerate(config.users.betas):
         beta_rng = _rng(config, 4, split, b)
-        noisy = sample_choices(cost_a[:, :, None, :], cost_b[:, :, None, :] + np.zeros((1, 1, R, 1)), beta, tau, beta_rng)
+        noisy = sample_choices(cost_a[:, :, None, :], cost_b[:, :, None, :] + np.zeros((1, 1, R, 1)), beta, choice.tau, beta_rng,
+                               choice.kappa, choice.kind)
         out[choice_key(beta)] = noisy.reshape(n_ex, L)
     return out
 
 
-def build_dataset(folder: Path, pool_episode_index: np.ndarray, costs: np.ndarray, space: PreferenceSpace, config: StudyConfig) -> dict[str, dict]:
-    """Build and save all three splits; returns per-split sizes."""
+def build_dataset(folder: Path, pool_episode_index: np.ndarray, costs: np.ndarray, space: PreferenceSpace, config: StudyConfig,
+                  choice: ChoiceModel) -> dict[str, dict]:
+    """Build and save all three splits and ``choice_model.json``; returns per-split sizes."""
     preferences = split_preferences(space, config)
     pairs = split_pairs(episode_pairs(pool_episode_index), config)
-    n_seq = sequences_per_split(preferences, config)
+    n_seq = sequences_per_split(space, config)
+    atomic_write_json(folder / "choice_model.json", dataclasses.asdict(choice))
     sizes = {}
     for s, name in enumerate(SPLITS):
-        arrays = build_split(s, pairs[name], preferences[name], n_seq[name], costs, config)
+        arrays = build_split(s, pairs[name], preferences[name], n_seq[name], costs, config, choice)
         atomic_save_npz(folder / f"{name}.npz", **arrays)
         sizes[name] = {"sequences": n_seq[name], "preferences": len(preferences[name]),
                        "pairs": len(pairs[name]), "examples": len(arrays["example_sequence"])}
@@ -200,6 +232,15 @@ def load_split(folder: Path, name: str) -> DatasetSplit:
     if missing:
         raise ArtifactError(f"{Path(folder) / (name + '.npz')}: missing arrays {sorted(missing)}; rerun stage 03 with --force")
     return DatasetSplit(name, arrays)
+
+
+def load_choice_model(folder: Path) -> ChoiceModel:
+    """The choice model stage 03 used (``choice_model.json`` beside the splits)."""
+    path = Path(folder) / "choice_model.json"
+    try:
+        return ChoiceModel(**json.loads(path.read_text()))
+    except (OSError, ValueError, TypeError) as error:
+        raise ArtifactError(f"{path}: missing or damaged ({type(error).__name__}); rerun stage 03 with --force") from None
 
 
 def split_table(folder: Path, config: StudyConfig) -> pd.DataFrame:

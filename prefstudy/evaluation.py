@@ -11,12 +11,12 @@ import pandas as pd
 from .artifacts import atomic_save_npz, load_npz
 from .baselines import perfectly_rational, uniform_chance
 from .config import StudyConfig
-from .dataset import SPLITS, DatasetSplit, load_split
+from .dataset import SPLITS, DatasetSplit, load_choice_model, load_split
 from .metrics import accepted, bootstrap_interval, correct, head_accuracy
 from .posterior import exact_posterior, map_preference
 from .preferences import PreferenceSpace
 from .targets import answer_codes, consistent_mask, group_ids, pmf_targets
-from .users import beta_label
+from .users import ChoiceModel, beta_label
 
 
 @dataclass(frozen=True)
@@ -28,6 +28,8 @@ class TestContext:
         costs: shape (T, |P|).
         codes: shape (n_seq, |P|), noise-free answer codes of the test sequences.
         seen: shape (|P|,), True for preferences of the train split.
+        choice: the choice model that generated the data (stage 03's ``choice_model.json``).
+        train_preferences: shape (P_train,), the train split's preferences.
     """
 
     split: DatasetSplit
@@ -36,6 +38,8 @@ class TestContext:
     seen: np.ndarray
     space: PreferenceSpace
     config: StudyConfig
+    choice: ChoiceModel
+    train_preferences: np.ndarray
 
     @property
     def levels(self) -> tuple[float | None, ...]:
@@ -48,7 +52,9 @@ def test_context(dataset_folder: Path, space: PreferenceSpace, config: StudyConf
     train = load_split(dataset_folder, "train")
     seen = np.zeros(space.size, dtype=bool)
     seen[np.asarray(train.preferences)] = True
-    return TestContext(test, costs, answer_codes(np.asarray(test.queries), costs, config.users.tau), seen, space, config)
+    choice = load_choice_model(dataset_folder)
+    return TestContext(test, costs, answer_codes(np.asarray(test.queries), costs, choice.tau), seen, space, config, choice,
+                       np.asarray(train.preferences, dtype=np.int64))
 
 
 def evaluate(context: TestContext, predicted: np.ndarray, beta_eval: float | None, model: str, seed: int, draws: int = 1000) -> list[dict]:
@@ -80,8 +86,23 @@ def bayes_optimal(context: TestContext, beta_eval: float | None, beta_assumed: f
     (ties broken at random)."""
     split = context.split
     posterior = exact_posterior(np.asarray(split.queries), np.asarray(split.example_sequence),
-                                split.choices(beta_eval), context.costs, beta_assumed, context.config.users.tau)
+                                split.choices(beta_eval), context.costs, beta_assumed, context.choice)
     return map_preference(posterior, rng)
+
+
+def train_prior_ceiling(context: TestContext, beta_eval: float | None, rng: np.random.Generator) -> np.ndarray:
+    """MAP of the exact posterior whose prior is uniform over the **train** split's
+    preferences (zero elsewhere), at the true beta_eval: what a perfect fit of the training
+    distribution scores on test. Equal to the Bayes-optimal predictor under ``split: pairs``."""
+    split = context.split
+    posterior = exact_posterior(np.asarray(split.queries), np.asarray(split.example_sequence),
+                                split.choices(beta_eval), context.costs, beta_eval, context.choice)
+    prior = np.zeros(context.space.size)
+    prior[context.train_preferences] = 1.0
+    restricted = posterior * prior
+    empty = restricted.sum(axis=1) == 0  # no train preference explains the answers: uniform over them
+    restricted[empty] = prior
+    return map_preference(restricted / restricted.sum(axis=1, keepdims=True), rng)
 
 
 def baseline_rows(context: TestContext, seed: int, draws: int = 1000) -> pd.DataFrame:
@@ -94,10 +115,14 @@ def baseline_rows(context: TestContext, seed: int, draws: int = 1000) -> pd.Data
         rng = np.random.default_rng(np.random.SeedSequence([seed, 5, b]))
         consistent = consistent_mask(context.codes, np.asarray(split.example_sequence), choices)
         rows += evaluate(context, perfectly_rational(consistent, rng), beta_eval, "PR", seed, draws)
+        fallback = float((~consistent.any(axis=1)).mean())  # PR then draws from all of P
+        rows.append({"model": "PR", "beta_eval": beta_label(beta_eval), "metric": "fallback", "estimate": fallback,
+                     "low": np.nan, "high": np.nan, "n": int(len(consistent))})
         rows += evaluate(context, uniform_chance(len(split), context.space.size, rng), beta_eval, "uniform", seed, draws)
         for beta_assumed in context.levels:
             name = "Bayes-optimal" if beta_assumed == beta_eval else f"Bayes-optimal (assumes β={beta_label(beta_assumed)})"
             rows += evaluate(context, bayes_optimal(context, beta_eval, beta_assumed, rng), beta_eval, name, seed, draws)
+        rows += evaluate(context, train_prior_ceiling(context, beta_eval, rng), beta_eval, "train-prior ceiling", seed, draws)
     return pd.DataFrame(rows)
 
 

@@ -126,15 +126,16 @@ def query_figure(queries: list[tuple[Trajectory, Trajectory, str]]) -> Figure:
     return fig
 
 
-def choice_probability_figure(betas: tuple[float, ...], tau: float) -> Figure:
-    """P(a), P(b), P(no preference) against cost_b - cost_a, one panel per beta (and noise-free)."""
-    from .users import CHOICE_NAMES, choice_probabilities
+def choice_probability_figure(betas: tuple[float, ...], choice) -> Figure:
+    """P(a), P(b), P(no preference) against cost_b - cost_a, one panel per beta (and
+    noise-free), for a :class:`~prefstudy.users.ChoiceModel`."""
+    from .users import CHOICE_NAMES
 
     diff = np.linspace(-2.5, 2.5, 501)
     levels = (None, *betas)
     fig, axes = plt.subplots(1, len(levels), figsize=(2.6 * len(levels), 2.4), sharey=True)
     for ax, beta in zip(np.atleast_1d(axes), levels):
-        probs = choice_probabilities(np.zeros_like(diff), diff, beta, tau)
+        probs = choice.probabilities(np.zeros_like(diff), diff, beta)
         for k, name in enumerate(CHOICE_NAMES):
             ax.plot(diff, probs[:, k], label=name)
         ax.set_title("noise-free" if beta is None else f"β = {beta:g}", fontsize=9)
@@ -197,5 +198,34 @@ def loss_curve_figure(histories: dict[str, pd.DataFrame], best: str) -> Figure:
     for ax in axes:
         ax.set_xlabel("epoch")
     axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def calibration_figure(fits: dict[str, dict], target: dict[tuple[str, str], float], adopted_kind: str) -> Figure:
+    """PR's TPR and AOR against kappa per beta, the paper's values, the fitted kappa, and the
+    residuals at the fit: one row per choice model."""
+    colours = {"10": "tab:blue", "1": "tab:orange", "0.5": "tab:green"}
+    fig, axes = plt.subplots(len(fits), 3, figsize=(12, 3.1 * len(fits)), squeeze=False)
+    for row, (kind, fit) in zip(axes, fits.items()):
+        curve = pd.DataFrame(fit["curve"])
+        for ax, metric in zip(row[:2], ("TPR", "AOR")):
+            for beta, part in curve.groupby("beta_eval", sort=False):
+                colour = colours.get(beta, "grey")
+                ax.plot(part.kappa, part[metric], color=colour, label=f"ours, β = {beta}")
+                ax.axhline(target[(metric, beta)], color=colour, ls="--", lw=1)
+            ax.axvline(fit["kappa"], color="black", lw=1)
+            ax.set_xscale("log")
+            ax.set_xlabel("κ (cost scale)")
+            ax.set_ylabel(f"PR {metric}")
+            ax.set_title(f"{kind}{' (adopted)' if kind == adopted_kind else ''}: κ = {fit['kappa']:.3g}", fontsize=9)
+        row[0].legend(fontsize=7, title="dashed: the paper", title_fontsize=7)
+        names = list(fit["residuals"])
+        row[2].barh(names, [fit["residuals"][n] for n in names], color="grey")
+        row[2].axvline(0, color="black", lw=0.8)
+        for x in (-0.03, 0.03):
+            row[2].axvline(x, color="red", ls=":", lw=0.8)
+        row[2].set_xlabel("ours − paper at the fitted κ")
+        row[2].set_title(f"residuals (sum of squares {fit['loss']:.4f})", fontsize=9)
     fig.tight_layout()
     return fig

@@ -1,10 +1,13 @@
-"""The preference-prediction network (paper Sec. IV-B).
+"""The preference-prediction networks: the paper's (Sec. IV-B) and two of ours.
 
 A bidirectional LSTM embeds each trajectory of a query; a trajectory's tokens are its steps,
 each the sum of embeddings of its action name and arguments (and, optionally, a linear
 embedding of the symbolic state after the step). The query's choice is embedded by a lookup
 table and concatenated with the two trajectory vectors; the L query vectors are concatenated
-and an MLP with N heads predicts each sub-preference.
+and an MLP with N heads predicts each sub-preference (``concat``, :class:`PreferenceNet`).
+Two architectures beyond the paper share the encoder: ``set`` (:class:`SetPreferenceNet`,
+order-invariant) and ``compositional`` (:class:`CompositionalPreferenceNet`, a posterior over
+P from learned trajectory features and value embeddings).
 
 Trajectories come from a finite pool, so a batch encodes each *distinct* trajectory once and
 gathers (:meth:`PreferenceNet.forward`); gradients are exactly those of encoding every query
@@ -13,11 +16,14 @@ separately (:meth:`PreferenceNet.forward_naive`, kept for tests and the benchmar
 
 from __future__ import annotations
 
+import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 from torch.nn.utils.rnn import pack_padded_sequence
 
 from .kitchen import ACTIONS, LOCATIONS, OBJECTS
@@ -70,6 +76,7 @@ class ModelConfig:
     choice_embedding: int
     mlp: int
     with_state: bool
+    features: int = 8
 
 
 class TrajectoryEncoder(nn.Module):
@@ -93,12 +100,18 @@ class TrajectoryEncoder(nn.Module):
 
 
 class PreferenceNet(nn.Module):
-    """Query sequence -> one logit vector per sub-preference."""
+    """Query sequence -> one logit vector per sub-preference (the paper's architecture, ``concat``).
+
+    Subclasses change only :meth:`_combine`, what is done with the encoded trajectories.
+    """
 
     def __init__(self, config: ModelConfig, queries: int, head_sizes: tuple[int, ...], n_facts: int = 0) -> None:
         super().__init__()
         self.encoder = TrajectoryEncoder(config, n_facts)
         self.choice = nn.Embedding(3, config.choice_embedding)
+        self._build(config, queries, head_sizes)
+
+    def _build(self, config: ModelConfig, queries: int, head_sizes: tuple[int, ...]) -> None:
         width = queries * (4 * config.hidden + config.choice_embedding)
         self.trunk = nn.Sequential(nn.Linear(width, config.mlp), nn.ReLU(), nn.Linear(config.mlp, config.mlp), nn.ReLU())
         self.heads = nn.ModuleList(nn.Linear(config.mlp, k) for k in head_sizes)
@@ -127,6 +140,115 @@ class PreferenceNet(nn.Module):
         """The same, encoding every query trajectory separately (the slow reference)."""
         encoded = self.encoder(pool, queries.reshape(-1)).reshape(*queries.shape, -1)
         return self._combine(encoded, choices)
+
+
+class SetPreferenceNet(PreferenceNet):
+    """Order-invariant (``set``): one per-query network shared by the L slots, mean-pooled over
+    the queries, then the trunk and the heads — the paper's wish to predict "irrespective of
+    the specific queries posed to the user or their order"."""
+
+    def _build(self, config: ModelConfig, queries: int, head_sizes: tuple[int, ...]) -> None:
+        width = 4 * config.hidden + config.choice_embedding
+        self.per_query = nn.Sequential(nn.Linear(width, config.mlp), nn.ReLU(), nn.Linear(config.mlp, config.mlp), nn.ReLU())
+        self.trunk = nn.Sequential(nn.Linear(config.mlp, config.mlp), nn.ReLU())
+        self.heads = nn.ModuleList(nn.Linear(config.mlp, k) for k in head_sizes)
+
+    def _combine(self, encoded: torch.Tensor, choices: torch.Tensor) -> list[torch.Tensor]:
+        b, length = choices.shape
+        x = torch.cat([encoded.reshape(b, length, -1), self.choice(choices)], dim=2)  # (B, L, 4H + C)
+        z = self.trunk(self.per_query(x).mean(dim=1))
+        return [head(z) for head in self.heads]
+
+
+def value_index_table(head_sizes: tuple[int, ...]) -> np.ndarray:
+    """Shape (|P|, N): preference p's value of each sub-preference, in
+    :class:`~prefstudy.preferences.PreferenceSpace` order (itertools.product)."""
+    return np.array(list(itertools.product(*(range(k) for k in head_sizes))), dtype=np.int64).reshape(-1, len(head_sizes))
+
+
+def choice_log_likelihood(diff: torch.Tensor, choices: torch.Tensor, beta: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+    """log P(c | diff) of the three-outcome choice model of :mod:`prefstudy.users`, stably.
+
+    P(a) = sigmoid(beta (diff - tau)), P(b) = sigmoid(beta (-diff - tau)), and
+    P(none) = sigmoid(beta (tau - diff)) sigmoid(beta (diff + tau)) (1 - exp(-2 beta tau)),
+    which is 1 - P(a) - P(b) written without cancellation.
+
+    Args:
+        diff: shape (B, L, P), cost(b) - cost(a) under each preference.
+        choices: shape (B, L), codes 0 (a), 1 (b), 2 (no preference).
+        beta, tau: scalars, > 0.
+
+    Returns:
+        Shape (B, P): log P(S | p), summed over the L queries.
+    """
+    log_a = F.logsigmoid(beta * (diff - tau))
+    log_b = F.logsigmoid(beta * (-diff - tau))
+    log_none = F.logsigmoid(beta * (tau - diff)) + F.logsigmoid(beta * (diff + tau)) + torch.log(-torch.expm1(-2 * beta * tau))
+    per_choice = torch.stack([log_a, log_b, log_none], dim=-1)  # (B, L, P, 3)
+    index = choices[:, :, None, None].expand(*diff.shape, 1)
+    return per_choice.gather(3, index)[..., 0].sum(dim=1)
+
+
+def head_log_marginals(log_posterior: torch.Tensor, value_indices: torch.Tensor, head_sizes: tuple[int, ...]) -> list[torch.Tensor]:
+    """Per-head log-marginals of a posterior over P. Shapes (B, P), (P, N) -> N of (B, |P^n|)."""
+    out = []
+    for n, k in enumerate(head_sizes):
+        member = value_indices[:, n][None, :] == torch.arange(k, device=log_posterior.device)[:, None]  # (k, P)
+        masked = log_posterior[:, None, :].masked_fill(~member[None], float("-inf"))
+        out.append(torch.logsumexp(masked, dim=2))
+    return out
+
+
+class CompositionalPreferenceNet(PreferenceNet):
+    """``compositional``: a posterior over all of P from learned trajectory features.
+
+    The BiLSTM gives each trajectory a feature vector g(xi) in R^d; each sub-preference value
+    has an embedding e[n, v] in R^d, and preference p weighs features by
+    w(p) = sum_n e[n, v_n(p)] (additive, as the paper's cost model). The three-outcome choice
+    model on w(p) . (g(b) - g(a)), with a learned beta > 0 and margin tau >= 0, gives
+    log P(S | p) for every p; with a uniform prior the posterior is its softmax over P, and each
+    head outputs that posterior's log-marginal (the logits). It sees only the trajectories'
+    tokens and the choices, never the true features or costs — but it assumes the simulator's
+    form: additive utilities and this choice model.
+    """
+
+    def _build(self, config: ModelConfig, queries: int, head_sizes: tuple[int, ...]) -> None:
+        self.head_sizes = head_sizes
+        self.feature = nn.Linear(2 * config.hidden, config.features)
+        self.values = nn.ModuleList(nn.Embedding(k, config.features) for k in head_sizes)
+        self.register_buffer("value_indices", torch.from_numpy(value_index_table(head_sizes)), persistent=False)
+        # softplus^-1: beta starts at 1, tau at 0.1
+        self.raw_beta = nn.Parameter(torch.tensor(math.log(math.e - 1.0)))
+        self.raw_tau = nn.Parameter(torch.tensor(math.log(math.expm1(0.1))))
+
+    @property
+    def beta(self) -> torch.Tensor:
+        return F.softplus(self.raw_beta)
+
+    @property
+    def tau(self) -> torch.Tensor:
+        return F.softplus(self.raw_tau) + 1e-6  # > 0: "no preference" keeps a finite likelihood
+
+    def preference_weights(self) -> torch.Tensor:
+        """Shape (P, d): w(p) = sum_n e[n, v_n(p)]."""
+        return sum(emb(self.value_indices[:, n]) for n, emb in enumerate(self.values))
+
+    def log_posterior(self, features: torch.Tensor, choices: torch.Tensor) -> torch.Tensor:
+        """log P(p | S). Shapes (B, L, 2, d) trajectory features, (B, L) -> (B, P)."""
+        diff = (features[:, :, 1] - features[:, :, 0]) @ self.preference_weights().T  # (B, L, P)
+        return torch.log_softmax(choice_log_likelihood(diff, choices, self.beta, self.tau), dim=1)
+
+    def _combine_features(self, features: torch.Tensor, choices: torch.Tensor) -> list[torch.Tensor]:
+        """Per-head log-marginals from trajectory features of shape (B, L, 2, d)."""
+        return head_log_marginals(self.log_posterior(features, choices), self.value_indices, self.head_sizes)
+
+    def _combine(self, encoded: torch.Tensor, choices: torch.Tensor) -> list[torch.Tensor]:
+        return self._combine_features(self.feature(encoded), choices)
+
+
+ARCHITECTURES: dict[str, type[PreferenceNet]] = {
+    "concat": PreferenceNet, "set": SetPreferenceNet, "compositional": CompositionalPreferenceNet,
+}
 
 
 class UncertaintyWeights(nn.Module):

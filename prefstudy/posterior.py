@@ -14,16 +14,17 @@ from __future__ import annotations
 import numpy as np
 
 from .targets import answer_codes, consistent_mask
-from .users import choice_probabilities
+from .users import ChoiceModel
 
 CHUNK = 32_768  # examples per step: bounds memory at (CHUNK, L, |P|, 3) floats
 
 
-def log_likelihoods(queries: np.ndarray, choices: np.ndarray, costs: np.ndarray, beta: float, tau: float) -> np.ndarray:
+def log_likelihoods(queries: np.ndarray, choices: np.ndarray, costs: np.ndarray, beta: float, choice: ChoiceModel) -> np.ndarray:
     """log P(S | V) for every example and preference.
 
     Args:
         queries: shape (M, L, 2). choices: shape (M, L). costs: shape (T, |P|).
+        choice: the choice model (its tau, kappa and kind).
 
     Returns:
         Array of shape (M, |P|).
@@ -32,14 +33,15 @@ def log_likelihoods(queries: np.ndarray, choices: np.ndarray, costs: np.ndarray,
     for start in range(0, len(choices), CHUNK):
         q = np.asarray(queries[start : start + CHUNK])
         c = np.asarray(choices[start : start + CHUNK], dtype=np.int64)
-        probs = choice_probabilities(costs[q[..., 0]], costs[q[..., 1]], beta, tau)  # (m, L, P, 3)
+        probs = choice.probabilities(costs[q[..., 0]], costs[q[..., 1]], beta)  # (m, L, P, 3)
         picked = np.take_along_axis(probs, c[:, :, None, None], axis=3)[..., 0]  # (m, L, P)
         out[start : start + CHUNK] = np.log(np.maximum(picked, 1e-300)).sum(axis=1)
     return out
 
 
 def exact_posterior(
-    sequence_queries: np.ndarray, example_sequence: np.ndarray, choices: np.ndarray, costs: np.ndarray, beta: float | None, tau: float
+    sequence_queries: np.ndarray, example_sequence: np.ndarray, choices: np.ndarray, costs: np.ndarray, beta: float | None,
+    choice: ChoiceModel | float,
 ) -> np.ndarray:
     """P(V | S) for every example.
 
@@ -49,15 +51,17 @@ def exact_posterior(
         choices: shape (M, L).
         costs: shape (T, |P|).
         beta: the likelihood's rationality (``None``: noise-free).
+        choice: the choice model; a bare float is tau of the three-outcome model with kappa = 1.
 
     Returns:
         Array of shape (M, |P|), rows summing to 1.
     """
+    choice = choice if isinstance(choice, ChoiceModel) else ChoiceModel(tau=float(choice))
     if beta is None:
-        mask = consistent_mask(answer_codes(sequence_queries, costs, tau), example_sequence, choices).astype(np.float64)
+        mask = consistent_mask(answer_codes(sequence_queries, costs, choice.tau), example_sequence, choices).astype(np.float64)
         mask[mask.sum(axis=1) == 0] = 1.0
         return mask / mask.sum(axis=1, keepdims=True)
-    log_post = log_likelihoods(sequence_queries[example_sequence], choices, costs, beta, tau)
+    log_post = log_likelihoods(sequence_queries[example_sequence], choices, costs, beta, choice)
     log_post -= log_post.max(axis=1, keepdims=True)
     post = np.exp(log_post)
     return post / post.sum(axis=1, keepdims=True)

@@ -28,7 +28,7 @@ import torch
 from .artifacts import atomic_write_bytes
 from .config import StudyConfig, TrainingConfig
 from .errors import ArtifactError
-from .model import ModelConfig, PoolTensors, PreferenceNet, UncertaintyWeights, head_losses
+from .model import ARCHITECTURES, ModelConfig, PoolTensors, PreferenceNet, UncertaintyWeights, head_losses
 
 
 @dataclass(frozen=True)
@@ -38,11 +38,13 @@ class Examples:
     Attributes:
         queries: shape (M, L, 2) trajectory ids. choices: shape (M, L).
         targets: N arrays, array n of shape (M, |P^n|) (one-hot or a PMF).
+        values: shape (M, N), the true sub-preference values (for selection by TPR).
     """
 
     queries: np.ndarray
     choices: np.ndarray
     targets: list[np.ndarray]
+    values: np.ndarray
 
     def __len__(self) -> int:
         return len(self.choices)
@@ -50,7 +52,7 @@ class Examples:
     def fingerprint(self) -> str:
         """SHA-256 of every input and target (a checkpoint resumes only on the same data)."""
         digest = hashlib.sha256()
-        for array in (self.queries, self.choices, *self.targets):
+        for array in (self.queries, self.choices, *self.targets, self.values):
             digest.update(np.ascontiguousarray(array).tobytes())
         return digest.hexdigest()
 
@@ -73,7 +75,8 @@ class GridPoint:
 
 @dataclass(frozen=True)
 class TrainResult:
-    """What one training run gives: the best model, its validation loss, the loss curves."""
+    """What one training run gives: the selected state (best validation score), its
+    validation loss and TPR on the sample, the curves, and the loss weights of that state."""
 
     point: GridPoint
     best_state: dict
@@ -83,12 +86,22 @@ class TrainResult:
 
 
 def model_config(training: TrainingConfig) -> ModelConfig:
-    return ModelConfig(training.embedding, training.hidden, training.choice_embedding, training.mlp, training.with_state)
+    return ModelConfig(training.embedding, training.hidden, training.choice_embedding, training.mlp, training.with_state, training.features)
 
 
-def build_model(config: StudyConfig, head_sizes: tuple[int, ...], pool: PoolTensors) -> PreferenceNet:
+def build_model(config: StudyConfig, head_sizes: tuple[int, ...], pool: PoolTensors, architecture: str = "concat") -> PreferenceNet:
     n_facts = 0 if pool.states is None else pool.states.shape[2]
-    return PreferenceNet(model_config(config.training), config.dataset.queries, head_sizes, n_facts)
+    return ARCHITECTURES[architecture](model_config(config.training), config.dataset.queries, head_sizes, n_facts)
+
+
+def validation_score(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str, selection: str) -> tuple[float, float]:
+    """(loss, TPR) on ``data[index]``, and which of them ``selection`` minimises: returns
+    ``(score, other)`` with score = loss, or -TPR for ``selection: tpr``."""
+    loss = mean_loss(model, pool, data, index, device)
+    if selection == "loss":
+        return loss, loss
+    predicted = predict(model, pool, data.queries[index], data.choices[index], device)
+    return -float((predicted == np.asarray(data.values[index])).all(axis=1).mean()), loss
 
 
 def mean_loss(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str, batch: int = 2048) -> float:
@@ -142,27 +155,35 @@ def train_one(
     checkpoint: Path,
     seed: int,
     on_evaluation: Callable[[dict], None] | None = None,
+    architecture: str = "concat",
 ) -> TrainResult:
-    """Train one grid point with early stopping, resuming from ``checkpoint`` if it exists."""
+    """Train one grid point with early stopping, resuming from ``checkpoint`` if it exists.
+
+    Early stopping and the kept state follow ``training.selection``: the validation loss (the
+    paper's) or the validation TPR. The loss weights returned are those of the kept state.
+    """
     t = config.training
     device = t.device
     torch.set_num_threads(t.threads)
     # deterministic kernels on the CPU; on CUDA, enforcing them makes cuBLAS/cuDNN LSTMs raise
     torch.use_deterministic_algorithms(device == "cpu")
     torch.manual_seed(seed)
-    model = build_model(config, head_sizes, pool).to(device)
+    model = build_model(config, head_sizes, pool, architecture).to(device)
     weights = UncertaintyWeights(len(head_sizes)).to(device)
-    optimizer = torch.optim.AdamW([*model.parameters(), *weights.parameters()], lr=point.learning_rate, weight_decay=t.weight_decay)
+    # weight decay would pull the log-variances to 0 (alpha = 1): it applies to the network only
+    optimizer = torch.optim.AdamW([{"params": list(model.parameters()), "weight_decay": t.weight_decay},
+                                   {"params": list(weights.parameters()), "weight_decay": 0.0}], lr=point.learning_rate)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 6, 0]))
     val_rng = np.random.default_rng(np.random.SeedSequence([seed, 6, 1]))
     steps_per_epoch = math.ceil(len(train) / point.batch_size)
     eval_interval = max(1, round(t.eval_every * steps_per_epoch))
     max_steps = max(1, round(t.max_epochs * steps_per_epoch))
     sample = max(1, round(t.val_sample * len(val)))
-    state = {"step": 0, "best_val": math.inf, "best_state": None, "bad": 0, "history": [], "perm": None, "done": False, "running": 0.0}
+    state = {"step": 0, "best_val": math.inf, "best_state": None, "best_weights": None, "best_loss": math.inf, "bad": 0,
+             "history": [], "perm": None, "done": False, "running": 0.0}
     # a checkpoint resumes only the run that wrote it: same training config, grid point, seed and data
     key = json.dumps([dataclasses.asdict(t), dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(),
-                      list(head_sizes)], sort_keys=True)
+                      list(head_sizes), architecture], sort_keys=True)
     saved = load_checkpoint(checkpoint) if checkpoint.exists() else None
     if saved is not None and saved.get("key") == key:
         model.load_state_dict(saved["model"])
@@ -188,13 +209,17 @@ def train_one(
         state["running"] += float(loss.detach())
         if state["step"] % eval_interval == 0 or state["step"] >= max_steps:
             model.eval()
-            val_loss = mean_loss(model, pool, val, np.sort(val_rng.choice(len(val), size=sample, replace=False)), device)
-            if val_loss < state["best_val"]:
-                state.update(best_val=val_loss, best_state=copy.deepcopy(model.state_dict()), bad=0)
+            score, val_loss = validation_score(model, pool, val, np.sort(val_rng.choice(len(val), size=sample, replace=False)),
+                                               device, t.selection)
+            if score < state["best_val"]:
+                state.update(best_val=score, best_loss=val_loss, best_state=copy.deepcopy(model.state_dict()),
+                             best_weights=copy.deepcopy(weights.state_dict()), bad=0)
             else:
                 state["bad"] += 1
             record = {"step": state["step"], "epoch": state["step"] / steps_per_epoch,
                       "train_loss": state["running"] / eval_interval, "val_loss": val_loss}
+            if t.selection == "tpr":
+                record["val_tpr"] = -score
             state["history"].append(record)
             state["running"] = 0.0
             state["done"] = state["bad"] >= t.patience or state["step"] >= max_steps
@@ -203,7 +228,8 @@ def train_one(
                                "torch_rng": torch.get_rng_state(), "state": state})
             if on_evaluation is not None:
                 on_evaluation(record)
-    return TrainResult(point, state["best_state"], state["best_val"], state["history"], weights.alphas)
+    weights.load_state_dict(state["best_weights"])
+    return TrainResult(point, state["best_state"], state["best_loss"], state["history"], weights.alphas)
 
 
 def grid(training: TrainingConfig) -> list[GridPoint]:

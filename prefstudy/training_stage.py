@@ -11,31 +11,29 @@ import pandas as pd
 import torch
 
 from .artifacts import load_npz
-from .config import StudyConfig
-from .dataset import load_split
+from .config import StudyConfig, split_model_name
+from .dataset import load_choice_model, load_split
 from .evaluation import TestContext, evaluate, load_pmf
 from .model import PoolTensors, pool_tensors
 from .pool import TrajectoryPool
 from .posterior import exact_posterior, marginals
 from .preferences import PreferenceSpace
-from .train import Examples, TrainResult, build_model, grid, mean_loss, predict, train_one
+from .train import Examples, TrainResult, build_model, grid, predict, train_one, validation_score
 
 
 @dataclass(frozen=True)
 class ModelSpec:
-    """``<supervision>_<beta>``: e.g. ``distribution_none``, ``noisy_distribution_0.5``."""
+    """``[<architecture>_]<supervision>_<beta>``: e.g. ``distribution_none`` (the paper's
+    architecture), ``noisy_distribution_0.5``, ``compositional_single_10``."""
 
+    architecture: str
     supervision: str
     beta_name: str
+    name: str
 
     @classmethod
-    def parse(cls, name: str) -> ModelSpec:
-        supervision, _, beta = name.rpartition("_")
-        return cls(supervision, beta)
-
-    @property
-    def name(self) -> str:
-        return f"{self.supervision}_{self.beta_name}"
+    def parse(cls, name: str, default_architecture: str = "concat") -> ModelSpec:
+        return cls(*split_model_name(name, default_architecture), name)
 
     @property
     def beta(self) -> float | None:
@@ -57,16 +55,18 @@ def split_examples(dataset_folder: Path, targets_folder: Path, split_name: str, 
         targets, _ = load_pmf(targets_folder, spec.beta, split_name, n_heads)
     else:  # exact-posterior marginals under beta_train
         costs = np.asarray(load_npz(Path(dataset_folder) / "costs.npz")["costs"])
-        post = exact_posterior(np.asarray(split.queries), np.asarray(split.example_sequence), choices, costs, spec.beta, config.users.tau)
+        post = exact_posterior(np.asarray(split.queries), np.asarray(split.example_sequence), choices, costs, spec.beta,
+                               load_choice_model(dataset_folder))
         targets = marginals(post, space.value_indices, space.head_sizes)
-    return Examples(queries, choices, list(targets))
+    return Examples(queries, choices, list(targets), space.value_indices[np.asarray(split.example_preference)])
 
 
 def run_grid(
     config: StudyConfig, spec: ModelSpec, pool: TrajectoryPool, train: Examples, val: Examples, space: PreferenceSpace,
     folder: Path, on_evaluation: Callable[[dict], None] | None = None,
 ) -> tuple[TrainResult, pd.DataFrame, PoolTensors, dict[str, pd.DataFrame]]:
-    """Train every grid point (resuming from checkpoints), select on the full validation loss.
+    """Train every grid point (resuming from checkpoints); select on the full validation split
+    by ``training.selection`` (loss, or TPR with users at the model's beta_train).
 
     Returns:
         The selected result, one row per grid point, the pool tensors, and each grid point's
@@ -76,13 +76,14 @@ def run_grid(
     results, rows = [], []
     for point in grid(config.training):
         result = train_one(config, point, tensors, train, val, space.head_sizes, folder / f"checkpoint_{point.tag}.pt",
-                           config.seed, on_evaluation)
-        model = build_model(config, space.head_sizes, tensors)
+                           config.seed, on_evaluation, spec.architecture)
+        model = build_model(config, space.head_sizes, tensors, spec.architecture)
         model.load_state_dict(result.best_state)
         model.eval()
-        full_val = mean_loss(model, tensors, val, np.arange(len(val)), "cpu")
-        results.append((full_val, result))
-        rows.append({"batch_size": point.batch_size, "learning_rate": point.learning_rate, "val_loss": full_val,
+        score, full_loss = validation_score(model, tensors, val, np.arange(len(val)), "cpu", config.training.selection)
+        results.append((score, result))
+        rows.append({"batch_size": point.batch_size, "learning_rate": point.learning_rate, "val_loss": full_loss,
+                     "val_tpr": -score if config.training.selection == "tpr" else np.nan,
                      "evaluations": len(result.history), "steps": result.history[-1]["step"],
                      "epochs": round(result.history[-1]["epoch"], 3), "alphas": np.round(result.alphas, 3).tolist()})
     best = min(results, key=lambda r: r[0])[1]
@@ -92,7 +93,7 @@ def run_grid(
 
 def evaluate_trained(config: StudyConfig, spec: ModelSpec, result: TrainResult, tensors: PoolTensors, context: TestContext, space: PreferenceSpace, draws: int) -> pd.DataFrame:
     """The selected model on the full test split at every beta_eval."""
-    model = build_model(config, space.head_sizes, tensors)
+    model = build_model(config, space.head_sizes, tensors, spec.architecture)
     model.load_state_dict(result.best_state)
     model.eval()
     torch.set_num_threads(config.training.threads)

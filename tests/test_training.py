@@ -44,7 +44,7 @@ def tiny_examples(n=32, seed=0):
     queries, choices = queries[keep], choices[keep]
     values = rng.integers([3, 2], size=(n, 2))
     targets = [np.eye(k, dtype=np.float32)[values[:, i]] for i, k in enumerate(HEADS)]
-    return Examples(queries, choices, targets), values
+    return Examples(queries, choices, targets, values), values
 
 
 def test_shapes_and_deduplicated_encoding_matches_naive():

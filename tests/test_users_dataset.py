@@ -16,7 +16,7 @@ from prefstudy.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode
 from prefstudy.preferences import cost_matrix, preference_space
 from prefstudy.targets import answer_codes, consistent_set_sizes
 from prefstudy.trajectory import replay
-from prefstudy.users import NONE, A, B, choice_probabilities, noise_free_choices, sample_choices
+from prefstudy.users import NONE, A, B, ChoiceModel, choice_probabilities, noise_free_choices, sample_choices
 from tests.conftest import ROOT
 
 R = ROBOT
@@ -87,8 +87,8 @@ def test_splits_are_disjoint_and_deterministic(tmp_path, write_config):
     space = preference_space(config)
     episode_index = np.repeat(np.arange(3), 12)
     costs = _toy_costs(len(episode_index), space.size)
-    build_dataset(tmp_path / "a", episode_index, costs, space, config)
-    build_dataset(tmp_path / "b", episode_index, costs, space, config)
+    build_dataset(tmp_path / "a", episode_index, costs, space, config, ChoiceModel(config.users.tau))
+    build_dataset(tmp_path / "b", episode_index, costs, space, config, ChoiceModel(config.users.tau))
     for name in SPLITS:
         assert (tmp_path / "a" / f"{name}.npz").read_bytes() == (tmp_path / "b" / f"{name}.npz").read_bytes()
     splits = {name: load_split(tmp_path / "a", name) for name in SPLITS}
@@ -125,7 +125,7 @@ def test_noisier_users_change_more_choices(tmp_path, write_config):
     config = load_config(write_config("dataset:\n  examples: 6000\n  replicates: 2\n", "noise"))
     space = preference_space(config)
     episode_index = np.repeat(np.arange(2), 15)
-    build_dataset(tmp_path, episode_index, _toy_costs(30, space.size, 1), space, config)
+    build_dataset(tmp_path, episode_index, _toy_costs(30, space.size, 1), space, config, ChoiceModel(config.users.tau))
     train = load_split(tmp_path, "train")
     clean = np.asarray(train.choices(None))
     changed = [float((np.asarray(train.choices(b)) != clean).mean()) for b in (10.0, 1.0, 0.5)]

@@ -1,0 +1,126 @@
+"""The set and compositional architectures, selection by TPR, and the loss weights kept."""
+
+import numpy as np
+import pytest
+import torch
+
+from prefstudy.config import StudyConfig, load_config
+from prefstudy.model import CompositionalPreferenceNet, SetPreferenceNet, choice_log_likelihood, pool_tensors, value_index_table
+from prefstudy.posterior import exact_posterior, marginals
+from prefstudy.preferences import cost_matrix, preference_space
+from prefstudy.train import GridPoint, build_model, train_one
+from prefstudy.users import choice_probabilities, sample_choices
+
+from test_training import HEADS, tiny_config, tiny_examples, tiny_pool
+
+
+def true_feature_setup(beta, tau=0.1, seed=0):
+    space = preference_space(StudyConfig(name="t"))
+    rng = np.random.default_rng(seed)
+    features = rng.uniform(-1, 1, size=(12, len(space.head_sizes)))
+    features[3] = features[4]  # an exact tie, so "no preference" occurs without noise too
+    costs = cost_matrix(features, space)
+    queries = rng.integers(12, size=(40, 10, 2))
+    true = rng.integers(space.size, size=40)
+    cost_a, cost_b = costs[queries[..., 0], true[:, None]], costs[queries[..., 1], true[:, None]]
+    choices = sample_choices(cost_a, cost_b, beta, tau, rng)
+    return space, features, costs, queries, choices
+
+
+@pytest.mark.parametrize("beta", [10.0, 1.0, 0.5])
+def test_compositional_head_with_the_true_features_is_the_exact_posterior(beta):
+    space, features, costs, queries, choices = true_feature_setup(beta)
+    model = CompositionalPreferenceNet.__new__(CompositionalPreferenceNet)
+    torch.nn.Module.__init__(model)
+    model._build(_model_config(len(space.head_sizes)), 10, space.head_sizes)
+    with torch.no_grad():
+        for n, (emb, sub) in enumerate(zip(model.values, space.sub_preferences)):
+            emb.weight.zero_()
+            emb.weight[:, n] = torch.tensor(sub.weights, dtype=torch.float64).float()
+        model.double()
+        model.raw_beta.copy_(torch.log(torch.expm1(torch.tensor(beta, dtype=torch.float64))))
+        model.raw_tau.copy_(torch.log(torch.expm1(torch.tensor(0.1 - 1e-6, dtype=torch.float64))))
+        g = torch.from_numpy(features)[torch.from_numpy(queries)]  # (M, L, 2, N)
+        log_post = model.log_posterior(g, torch.from_numpy(choices.astype(np.int64)))
+        heads = model._combine_features(g, torch.from_numpy(choices.astype(np.int64)))
+    expected = exact_posterior(queries, np.arange(len(queries)), choices, costs, beta, 0.1)
+    np.testing.assert_allclose(np.exp(log_post.numpy()), expected, atol=1e-6)
+    for got, want in zip(heads, marginals(expected, space.value_indices, space.head_sizes)):
+        np.testing.assert_allclose(np.exp(got.numpy()), want, atol=1e-6)
+    assert value_index_table(space.head_sizes).tolist() == space.value_indices.tolist()
+
+
+def _model_config(features):
+    from prefstudy.train import model_config
+
+    return model_config(tiny_config(features=features).training)
+
+
+def test_stable_choice_likelihood_matches_the_simulator():
+    diff = torch.linspace(-3, 3, 61, dtype=torch.float64)[None, :, None]  # (1, 61, 1)
+    for beta, tau in ((10.0, 0.1), (0.5, 0.3), (200.0, 0.05)):
+        want = choice_probabilities(np.zeros(61), diff.numpy()[0, :, 0], beta, tau)  # (61, 3)
+        for c in range(3):
+            choices = torch.full((1, 61), c)
+            got = torch.stack([choice_log_likelihood(diff[:, i : i + 1], choices[:, i : i + 1], torch.tensor(beta), torch.tensor(tau))
+                               for i in range(61)]).exp().reshape(-1).numpy()
+            np.testing.assert_allclose(got, want[:, c], rtol=1e-6, atol=1e-12)
+
+
+def test_set_model_ignores_the_order_of_the_queries():
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    torch.manual_seed(0)
+    model = build_model(tiny_config(), HEADS, pool, "set")
+    assert isinstance(model, SetPreferenceNet)
+    queries = torch.randint(0, 4, (8, 2, 2))
+    choices = torch.randint(0, 3, (8, 2))
+    order = torch.tensor([1, 0])
+    for a, b in zip(model(pool, queries, choices), model(pool, queries[:, order], choices[:, order])):
+        torch.testing.assert_close(a, b)
+
+
+def test_compositional_outputs_are_normalised_log_marginals():
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    model = build_model(tiny_config(), HEADS, pool, "compositional")
+    out = model(pool, torch.randint(0, 4, (8, 2, 2)), torch.randint(0, 3, (8, 2)))
+    for z in out:
+        torch.testing.assert_close(z.exp().sum(dim=1), torch.ones(8))
+
+
+@pytest.mark.parametrize("architecture", ["set", "compositional"])
+def test_new_architectures_fit_and_resume(tmp_path, architecture):
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    data, _ = tiny_examples()
+    config = tiny_config(max_epochs=3.0)
+    a = train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "a.pt", seed=1, architecture=architecture)
+    b = train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "a.pt", seed=1, architecture=architecture)
+    assert a.history == b.history and np.isfinite(a.best_val_loss)
+
+
+def test_selection_by_tpr_keeps_the_best_tpr_state_and_its_loss_weights(tmp_path):
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    data, _ = tiny_examples()
+    config = tiny_config(max_epochs=20.0, selection="tpr", weight_decay=0.5)
+    result = train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "t.pt", seed=0)
+    tprs = [r["val_tpr"] for r in result.history]
+    best = int(np.argmax(tprs))  # the first evaluation with the highest TPR is the one kept
+    assert result.best_val_loss == pytest.approx(result.history[best]["val_loss"])
+    saved = torch.load(tmp_path / "t.pt", weights_only=False)
+    kept = torch.exp(-saved["state"]["best_weights"]["log_variance"]).numpy()
+    np.testing.assert_allclose(result.alphas, kept)
+    # weight decay acts on the network only: the log-variances' group has none
+    assert [g["weight_decay"] for g in saved["optimizer"]["param_groups"]] == [0.5, 0.0]
+
+
+def test_model_names_carry_their_architecture(tmp_path):
+    from prefstudy.errors import ConfigError
+    from prefstudy.training_stage import ModelSpec
+
+    spec = ModelSpec.parse("compositional_noisy_distribution_0.5")
+    assert (spec.architecture, spec.supervision, spec.beta) == ("compositional", "noisy_distribution", 0.5)
+    assert ModelSpec.parse("single_none").architecture == "concat"
+    assert ModelSpec.parse("single_none", "set").architecture == "set"
+    path = tmp_path / "bad.yaml"
+    path.write_text("training:\n  models: [compositonal_single_10]\n")
+    with pytest.raises(ConfigError, match=r"bad.yaml: key 'training.models\[0\]'.*architecture one of concat, set, compositional"):
+        load_config(path)
