@@ -18,13 +18,15 @@ $(STAMP): environment.lock pyproject.toml
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e . $(QUIET)
 	@touch $(STAMP)
 
-# The ablation (split: pairs) first: notebook 06 of the default run reads it.
+# The other split (split: pairs) and the robustness study first: notebook 06 of the default run reads them.
 reproduce: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/robustness_boltzmann.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml
 
 publish: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/robustness_boltzmann.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml --publish
 
 paper: $(STAMP)

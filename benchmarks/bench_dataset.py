@@ -18,8 +18,8 @@ import numpy as np
 
 from prefstudy.config import load_config
 from prefstudy.dataset import build_dataset
-from prefstudy.users import ChoiceModel
 from prefstudy.preferences import preference_space
+from prefstudy.users import ChoiceModel
 
 
 def measure(config, episode_index, costs):

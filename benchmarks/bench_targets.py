@@ -16,10 +16,10 @@ import numpy as np
 
 from prefstudy.config import load_config
 from prefstudy.dataset import build_dataset, load_split
-from prefstudy.users import ChoiceModel
 from prefstudy.posterior import exact_posterior
 from prefstudy.preferences import preference_space
 from prefstudy.targets import group_ids, pmf_targets
+from prefstudy.users import ChoiceModel
 
 
 def measure(config, costs, episode_index):

@@ -1,5 +1,6 @@
-# The ablation of notebook 06: the default study with every preference in every split
-# (split: pairs), for a few of the models. `make reproduce` runs it up to notebook 05.
+# The other reading of the paper's split (notebook 06): the default study with every
+# preference in every split (split: pairs) and the same numbers of query sequences per split.
+# `make reproduce` runs it up to notebook 05.
 seed: 0
 episodes:
   count: 4
@@ -10,7 +11,10 @@ planner:
 dataset:
   split: pairs
 training:
-  models: [single_none, distribution_none, single_10, distribution_10]
+  models: [single_none, single_10, single_1, single_0.5, distribution_none, distribution_10, distribution_1, distribution_0.5,
+           noisy_distribution_10, noisy_distribution_1, noisy_distribution_0.5,
+           compositional_single_none, compositional_single_10, compositional_single_1, compositional_single_0.5,
+           set_distribution_none]
   batch_sizes: [256]
-  learning_rates: [0.003]
-  max_epochs: 4
+  learning_rates: [0.01]
+  max_epochs: 6

@@ -1,6 +1,5 @@
-# The embedded default: the whole study at reduced scale (the chain runs in at most 10 minutes
-# on 2 cores, and nbval re-executes it in CI). Omitted keys take the defaults of
-# prefstudy/config.py.
+# The embedded default: the whole study at reduced scale (nbval re-executes it in CI). Omitted
+# keys take the defaults of prefstudy/config.py (users.kappa: fit, the three-outcome users).
 seed: 0
 episodes:
   count: 4
@@ -9,6 +8,12 @@ planner:
   top_k: 4
   workers: 2
 training:
+  # the paper's 11 models (architecture concat), then ours (ext.)
+  models: [single_none, single_10, single_1, single_0.5, distribution_none, distribution_10, distribution_1, distribution_0.5,
+           noisy_distribution_10, noisy_distribution_1, noisy_distribution_0.5,
+           compositional_single_none, compositional_single_10, compositional_single_1, compositional_single_0.5,
+           compositional_distribution_none, compositional_distribution_10, compositional_distribution_1,
+           compositional_distribution_0.5, set_distribution_none]
   batch_sizes: [256]
-  learning_rates: [0.003, 0.01]
-  max_epochs: 4
+  learning_rates: [0.01]
+  max_epochs: 6

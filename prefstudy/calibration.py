@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from .targets import answer_codes, choice_codes
 from .users import ChoiceModel, beta_label, choices_from_uniforms
@@ -168,11 +169,9 @@ def fit_summary(fits: dict[str, dict], adopted: ChoiceModel) -> dict:
                      for kind, f in fits.items()}}
 
 
-def calibration_table(fits: dict[str, dict], target: dict[tuple[str, str], float]) -> "pd.DataFrame":
+def calibration_table(fits: dict[str, dict], target: dict[tuple[str, str], float]) -> pd.DataFrame:
     """One row per (choice model, noisy cell): the paper's PR, ours at the fitted kappa, the
     residual, and how often PR falls back to all of P (no consistent preference)."""
-    import pandas as pd
-
     rows = []
     for kind, fit in fits.items():
         for r in fit["at_fit"]:

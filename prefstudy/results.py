@@ -5,12 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
 from .artifacts import atomic_write_text, read_manifest, stage_dir
 from .config import StudyConfig
-from .table import BETA_ORDER, TABLE1_COLUMNS, table1_latex, table1_markdown
+from .table import BETA_ORDER, EXTENSION_COLUMNS, TABLE1_COLUMNS, table1_latex, table1_markdown
 
 
 def gather_rows(config: StudyConfig) -> tuple[pd.DataFrame, list[str]]:
@@ -31,17 +32,19 @@ def bayes_ratio(rows: pd.DataFrame) -> pd.DataFrame:
     """Each model's TPR divided by the Bayes-optimal TPR at the same beta_eval."""
     tpr = rows[rows.metric == "TPR"].pivot_table(index="beta_eval", columns="model", values="estimate")
     ratio = tpr.div(tpr["Bayes-optimal"], axis=0)
-    order = [m for _, _, m in TABLE1_COLUMNS if m in ratio.columns]
+    order = [m for _, _, m in (*TABLE1_COLUMNS, *EXTENSION_COLUMNS[:-1]) if m in ratio.columns]
     return ratio.loc[[b for b in BETA_ORDER if b in ratio.index], order].round(3)
 
 
-def write_table1(cells: pd.DataFrame, folders: list[Path]) -> str:
-    """Write table1.{md,tex,csv} into each folder; returns the markdown."""
-    markdown = table1_markdown(cells)
+def write_table1(cells: pd.DataFrame, folders: list[Path], stem: str = "table1", columns: tuple = TABLE1_COLUMNS) -> str:
+    """Write <stem>.{md,csv} into each folder, and <stem>.tex for the paper's layout; returns
+    the markdown."""
+    markdown = table1_markdown(cells, columns)
     for folder in folders:
-        atomic_write_text(folder / "table1.md", markdown)
-        atomic_write_text(folder / "table1.tex", table1_latex(cells))
-        atomic_write_text(folder / "table1.csv", cells.to_csv(index=False, float_format="%.6f"))
+        atomic_write_text(folder / f"{stem}.md", markdown)
+        if columns is TABLE1_COLUMNS:
+            atomic_write_text(folder / f"{stem}.tex", table1_latex(cells))
+        atomic_write_text(folder / f"{stem}.csv", cells.to_csv(index=False, float_format="%.6f"))
     return markdown
 
 
@@ -87,7 +90,7 @@ def ceiling_table(rows: pd.DataFrame) -> pd.DataFrame:
     wherever beta_train != beta_eval)."""
     tpr = rows[rows.metric == "TPR"].set_index(["model", "beta_eval"]).estimate
     out = []
-    for model in [m for _, _, m in TABLE1_COLUMNS[:11] if m in tpr.index.get_level_values(0)]:
+    for model in [m for _, _, m in (*TABLE1_COLUMNS[:11], *EXTENSION_COLUMNS[:-1]) if m in tpr.index.get_level_values(0)]:
         beta_train = model.rpartition("_")[2]
         for beta_eval in BETA_ORDER:
             assumed = "Bayes-optimal" if beta_train == beta_eval else f"Bayes-optimal (assumes β={beta_train})"
@@ -95,3 +98,60 @@ def ceiling_table(rows: pd.DataFrame) -> pd.DataFrame:
                         "Bayes-optimal (true β)": tpr.get(("Bayes-optimal", beta_eval)),
                         "Bayes-optimal (β_train)": tpr.get((assumed, beta_eval))})
     return pd.DataFrame(out).set_index(["model", "beta_eval"]).round(3)
+
+
+def split_comparison(rows: dict[str, pd.DataFrame], metric: str = "TPR") -> pd.DataFrame:
+    """Both readings of the paper's split side by side: for each model trained under both,
+    at each beta_eval, its estimate under each split, with the ceilings of each split.
+
+    Args:
+        rows: {split name: evaluation rows (gather_rows)}.
+
+    Returns:
+        Index (model, beta_eval); columns the split names (and their difference).
+    """
+    frames = {}
+    for split, part in rows.items():
+        frames[split] = part[part.metric == metric].set_index(["model", "beta_eval"]).estimate
+    table = pd.DataFrame(frames).dropna()
+    order = [m for _, _, m in (*TABLE1_COLUMNS, *EXTENSION_COLUMNS[:-1])]
+    table = table.loc[[(m, b) for m in order for b in BETA_ORDER if (m, b) in table.index]]
+    names = list(rows)
+    if len(names) == 2:
+        table[f"{names[1]} − {names[0]}"] = table[names[1]] - table[names[0]]
+    return table.round(3)
+
+
+def split_figure(table: pd.DataFrame) -> Figure:
+    """TPR under the two splits per model, one panel per beta_eval (from split_comparison)."""
+    names = [c for c in table.columns if "−" not in c]
+    levels = [b for b in BETA_ORDER if b in table.index.get_level_values(1)]
+    fig, axes = plt.subplots(1, len(levels), figsize=(3.4 * len(levels), 3.8), sharey=True)
+    for ax, beta in zip(np.atleast_1d(axes), levels):
+        part = table.xs(beta, level="beta_eval")
+        y = np.arange(len(part))
+        for k, name in enumerate(names):
+            ax.barh(y + (k - 0.5) * 0.4, part[name], height=0.4, label=name)
+        ax.set_yticks(y, part.index, fontsize=7)
+        ax.set_xlim(0, 1)
+        ax.set_title(f"β_eval = {beta}", fontsize=9)
+        ax.set_xlabel("TPR")
+        ax.invert_yaxis()
+    np.atleast_1d(axes)[0].legend(fontsize=7, title="split", title_fontsize=7)
+    fig.tight_layout()
+    return fig
+
+def robustness_table(matched: pd.DataFrame, other: pd.DataFrame, models: list[str], names: tuple[str, str]) -> pd.DataFrame:
+    """TPR of the same models trained and evaluated on data of two choice models (matched
+    noise, beta_train = beta_eval), beside each one's Bayes-optimal TPR."""
+    out = []
+    for model in models:
+        beta = model.rpartition("_")[2]
+        row = {"model": model, "β": beta}
+        for rows, name in ((matched, names[0]), (other, names[1])):
+            tpr = rows[rows.metric == "TPR"].set_index(["model", "beta_eval"]).estimate
+            row[f"TPR ({name})"] = tpr.get((model, beta))
+            row[f"Bayes-optimal ({name})"] = tpr.get(("Bayes-optimal", beta))
+            row[f"ratio ({name})"] = row[f"TPR ({name})"] / row[f"Bayes-optimal ({name})"] if row[f"TPR ({name})"] is not None else None
+        out.append(row)
+    return pd.DataFrame(out).set_index(["model", "β"]).astype(float).round(3)

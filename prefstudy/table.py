@@ -32,14 +32,23 @@ TABLE1_COLUMNS = (
     *(("Noisy Distribution‡", b, f"noisy_distribution_{b}") for b in BETA_ORDER[1:]),
     ("PR", "N/A", "PR"),
     ("Bayes-optimal", "N/A", "Bayes-optimal"),
+    ("Train-prior ceiling", "N/A", "train-prior ceiling"),
     ("Uniform", "N/A", "uniform"),
+)
+# Beyond the paper: our architectures (prefstudy.model), with the ceiling beside them.
+EXTENSION_COLUMNS = (
+    *(("Compositional Single Target (ext.)", b, f"compositional_single_{b}") for b in BETA_ORDER),
+    *(("Compositional Distribution (ext.)", b, f"compositional_distribution_{b}") for b in BETA_ORDER),
+    ("Set Distribution (ext.)", "none", "set_distribution_none"),
+    ("Bayes-optimal", "N/A", "Bayes-optimal"),
 )
 BETA_TEX = {"none": r"$\emptyset$", "10": "$10$", "1": "$1$", "0.5": "$0.5$", "N/A": "N/A"}
 BETA_MD = {"none": "∅", "10": "10", "1": "1", "0.5": "0.5", "N/A": "N/A"}
 
 
-def table1_cells(rows: pd.DataFrame) -> pd.DataFrame:
-    """One row per cell of Table I: row number, metric, beta_eval, group, beta_train, model,
+def table1_cells(rows: pd.DataFrame, columns: tuple = TABLE1_COLUMNS) -> pd.DataFrame:
+    """One row per cell of Table I (or of another column layout such as
+    :data:`EXTENSION_COLUMNS`): row number, metric, beta_eval, group, beta_train, model,
     estimate, low, high, n (NaN where a model was not trained)."""
     index = rows.set_index(["model", "beta_eval", "metric"])
     cells = []
@@ -47,7 +56,7 @@ def table1_cells(rows: pd.DataFrame) -> pd.DataFrame:
     for metric in ("TPR", "AOR"):
         for beta_eval in BETA_ORDER:
             number += 1
-            for group, beta_train, model in TABLE1_COLUMNS:
+            for group, beta_train, model in columns:
                 key = (model, beta_eval, metric)
                 found = index.loc[key] if key in index.index else None
                 cells.append({"row": number, "metric": metric, "beta_eval": beta_eval, "group": group, "beta_train": beta_train,
@@ -72,10 +81,10 @@ def _grid(cells: pd.DataFrame, with_ci: bool) -> list[tuple[int, str, str, list[
     return out
 
 
-def table1_markdown(cells: pd.DataFrame) -> str:
-    """Table I as markdown, each cell "estimate [95% CI]"."""
-    header = "| | β_eval | " + " | ".join(f"{g} β_train={BETA_MD[b]}" if b != "N/A" else g for g, b, _ in TABLE1_COLUMNS) + " | row |"
-    lines = [header, "|" + "---|" * (len(TABLE1_COLUMNS) + 3)]
+def table1_markdown(cells: pd.DataFrame, columns: tuple = TABLE1_COLUMNS) -> str:
+    """Table I (or another column layout) as markdown, each cell "estimate [95% CI]"."""
+    header = "| | β_eval | " + " | ".join(f"{g} β_train={BETA_MD[b]}" if b != "N/A" else g for g, b, _ in columns) + " | row |"
+    lines = [header, "|" + "---|" * (len(columns) + 3)]
     for row, metric, beta_eval, values in _grid(cells, with_ci=True):
         lines.append(f"| {metric} | {BETA_MD[beta_eval]} | " + " | ".join(values) + f" | ({row}) |")
     return "\n".join(lines) + "\n"
@@ -84,7 +93,7 @@ def table1_markdown(cells: pd.DataFrame) -> str:
 def table1_latex(cells: pd.DataFrame) -> str:
     """Table I in the paper's layout (booktabs); cells carry their 95% CI below the estimate."""
     n = len(TABLE1_COLUMNS)
-    groups = [("Single Target\\dag", 4), ("Distribution\\dag", 4), ("Noisy Distribution\\ddag", 3), ("PR", 1), ("Bayes-opt.", 1), ("Uniform", 1)]
+    groups = [("Single Target\\dag", 4), ("Distribution\\dag", 4), ("Noisy Distribution\\ddag", 3), ("PR", 1), ("Bayes-opt.", 1), ("Train-prior", 1), ("Uniform", 1)]
     lines = [r"\begin{tabular}{ll" + "c" * n + "c}", r"\toprule"]
     lines.append(r"\multicolumn{2}{r}{\textit{Supervision:}} & " + " & ".join(f"\\multicolumn{{{w}}}{{c}}{{{g}}}" for g, w in groups) + r" & \\")
     start = 3

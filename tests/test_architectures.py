@@ -3,15 +3,20 @@
 import numpy as np
 import pytest
 import torch
+from test_training import HEADS, tiny_config, tiny_examples, tiny_pool
 
 from prefstudy.config import StudyConfig, load_config
-from prefstudy.model import CompositionalPreferenceNet, SetPreferenceNet, choice_log_likelihood, pool_tensors, value_index_table
+from prefstudy.model import (
+    CompositionalPreferenceNet,
+    SetPreferenceNet,
+    choice_log_likelihood,
+    pool_tensors,
+    value_index_table,
+)
 from prefstudy.posterior import exact_posterior, marginals
 from prefstudy.preferences import cost_matrix, preference_space
 from prefstudy.train import GridPoint, build_model, train_one
 from prefstudy.users import choice_probabilities, sample_choices
-
-from test_training import HEADS, tiny_config, tiny_examples, tiny_pool
 
 
 def true_feature_setup(beta, tau=0.1, seed=0):

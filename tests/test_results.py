@@ -35,11 +35,11 @@ def test_verdict_relations():
 def test_table1_layout_has_the_papers_rows_and_columns():
     table = rows({("PR", "none"): (0.9, 0.01), ("single_10", "0.5"): (0.25, 0.02)})
     cells = table1_cells(table)
-    assert len(cells) == 8 * 14 and sorted(cells.row.unique()) == list(range(1, 9))
+    assert len(cells) == 8 * 15 and sorted(cells.row.unique()) == list(range(1, 9))
     markdown = table1_markdown(cells)
     assert "| TPR | ∅ |" in markdown and "0.900 [0.890, 0.910]" in markdown and "(8) |" in markdown
     latex = table1_latex(cells)
-    assert latex.count("\\cmidrule") == 6 and "\\beta_{eval}=\\emptyset" in latex and "\\bottomrule" in latex
+    assert latex.count("\\cmidrule") == 7 and "\\beta_{eval}=\\emptyset" in latex and "\\bottomrule" in latex
 
 
 def test_readme_embeds_the_default_table_verbatim():
