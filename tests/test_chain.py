@@ -47,6 +47,9 @@ def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
     users = read_manifest("smoke", "03_simulated_users")["summary"]
     assert users["examples"] == pytest.approx(config.dataset.examples, rel=0.01)
     assert sum(users["preferences_per_split"].values()) == 27
+    fit = users["calibration"]
+    assert users["kappa"] == pytest.approx(fit["adopted"]["kappa"], abs=5e-4) and fit["adopted"]["choice_model"] == "three_outcome"
+    assert set(fit["fits"]) == {"three_outcome", "boltzmann_two"} and len(fit["targets"]["sha256"]) == 64
     baselines = read_manifest("smoke", "04_targets_and_baselines")["summary"]
     assert baselines["PR_AOR_noise_free"] == 1.0
     tpr = baselines["Bayes_optimal_TPR"]
@@ -55,7 +58,8 @@ def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
     for model in config.training.models:
         assert read_manifest("smoke", f"05_train_model/{model}")["summary"]["model"] == model
     table = read_manifest("smoke", "06_results_table")["summary"]
-    assert table["models_trained"] == len(config.training.models) and table["cells"] == 8 * 14
+    assert table["models_trained"] == 11 and table["cells"] == 8 * 15  # the paper's models; ours sit in table1_extension
+    assert "Compositional Single Target (ext.)" in (tmp / "data/smoke/06_results_table/table1_extension.md").read_text()
 
 
 def test_trained_models_respect_the_bayes_ceiling(smoke_chain):
