@@ -174,8 +174,13 @@ class StudyConfig:
     training: TrainingConfig = field(default_factory=TrainingConfig)
 
     def section(self, name: str) -> dict[str, Any]:
-        """A section as plain data (for manifests)."""
-        return to_plain(getattr(self, name))
+        """A section as plain data (for manifests). Sub-preference values become a list of
+        [value, weight] pairs: manifests are written with sorted keys, and the order of the
+        values is each head's class order."""
+        plain = to_plain(getattr(self, name))
+        if name == "preferences":
+            plain = {k: {**v, "values": [[value, weight] for value, weight in v["values"].items()]} for k, v in plain.items()}
+        return plain
 
 
 def to_plain(value: Any) -> Any:

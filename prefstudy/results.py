@@ -67,16 +67,6 @@ def heatmap_figure(cells: pd.DataFrame) -> Figure:
     return fig
 
 
-def tpr_by_split(default: pd.DataFrame, ablation: pd.DataFrame, split_names: tuple[str, str]) -> pd.DataFrame:
-    """TPR of each model at each beta_eval under two dataset splits, side by side."""
-    frames = []
-    for rows, name in ((default, split_names[0]), (ablation, split_names[1])):
-        tpr = rows[rows.metric == "TPR"].pivot_table(index="model", columns="beta_eval", values="estimate")
-        tpr.columns = pd.MultiIndex.from_product([[name], tpr.columns])
-        frames.append(tpr)
-    return pd.concat(frames, axis=1).round(3)
-
-
 def seen_unseen(rows: pd.DataFrame) -> pd.DataFrame:
     """TPR on test preferences seen and unseen in training, per model and beta_eval."""
     part = rows[rows.metric.isin(["TPR", "TPR seen", "TPR unseen"])]

@@ -53,3 +53,13 @@ def test_cli_reports_one_line_without_traceback(write_config):
     assert run.returncode == 2
     assert run.stderr.strip().count("\n") == 0
     assert "planner.top_k" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_manifest_sections_keep_each_heads_value_order():
+    import json
+
+    from prefstudy.config import StudyConfig
+
+    section = json.loads(json.dumps(StudyConfig(name="x").section("preferences"), sort_keys=True))
+    assert [v for v, _ in section["receptacle_final_state"]["values"]] == ["closed", "open", "no_preference"]
+    assert [v for v, _ in section["subtask_order"]["values"]] == ["bowl_first", "fruit_first", "no_preference"]
