@@ -14,6 +14,7 @@ import io
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,12 @@ DATA_ROOT_ENV = "PREFSTUDY_DATA"
 FIGURES_ROOT_ENV = "PREFSTUDY_FIGURES"
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _atomic_write(path: Path, data: bytes) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -32,6 +39,7 @@ def _atomic_write(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would make artifacts private
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -70,8 +78,8 @@ def load_npz(path: Path, mmap: bool = True) -> dict[str, np.ndarray]:
     try:
         with np.load(path, mmap_mode="r" if mmap else None) as archive:
             return {key: archive[key] for key in archive.files}
-    except (ValueError, OSError, EOFError) as error:
-        raise ArtifactError(f"{path}: not a valid .npz archive ({error}); delete it and rerun its stage") from None
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
+        raise ArtifactError(f"{path}: not a valid .npz archive ({type(error).__name__}: {error}); delete it and rerun its stage") from None
 
 
 def file_sha256(path: Path) -> str:
@@ -90,6 +98,20 @@ def data_root() -> Path:
     return Path(os.environ.get(DATA_ROOT_ENV, PROJECT_ROOT / "data"))
 
 
+_DRAWN: list[Path] = []
+
+
+def record_figure(path: Path) -> None:
+    """Note a figure this process wrote (the stage's manifest records its hash)."""
+    _DRAWN.append(Path(path))
+
+
+def drawn_figures() -> list[Path]:
+    """The figures this process wrote under the figures root, each once."""
+    root = figures_root().resolve()
+    return [p for p in dict.fromkeys(_DRAWN) if p.resolve().is_relative_to(root) and p.is_file()]
+
+
 def figures_root() -> Path:
     """``$PREFSTUDY_FIGURES``, else the project's ``figures/``."""
     return Path(os.environ.get(FIGURES_ROOT_ENV, PROJECT_ROOT / "figures"))
@@ -99,18 +121,45 @@ def stage_dir(config_name: str, stage: str) -> Path:
     return data_root() / config_name / stage
 
 
-def read_manifest(config_name: str, stage: str) -> dict[str, Any] | None:
+MANIFEST_KEYS = {"stage": str, "input_hash": str, "inputs": dict, "files": dict, "content_hash": str, "summary": dict}
+
+
+def manifest_problem(config_name: str, stage: str) -> str | None:
+    """Why a stage's recorded artifacts cannot be trusted, in one line; None when its manifest
+    is well-formed and every file it lists matches its SHA-256 (or when there is no manifest)."""
     path = stage_dir(config_name, stage) / "manifest.json"
     if not path.is_file():
         return None
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return f"{path}: damaged (not JSON)"
+    if not isinstance(manifest, dict) or any(not isinstance(manifest.get(k), t) for k, t in MANIFEST_KEYS.items()):
+        return f"{path}: damaged (not a stage manifest)"
+    for name, digest in manifest["files"].items():
+        file = path.parent / name
+        if not file.is_file():
+            return f"{file}: missing, though {path} lists it"
+        if file_sha256(file) != digest:
+            return f"{file}: changed since its stage wrote it (SHA-256 differs from {path})"
+    for name, digest in manifest.get("figures", {}).items():
+        file = figures_root() / name
+        if not file.is_file() or file_sha256(file) != digest:
+            return f"{file}: figure missing or changed since its stage drew it"
+    return None
+
+
+def read_manifest(config_name: str, stage: str) -> dict[str, Any] | None:
+    """A stage's manifest; None when it is missing, damaged, or its files do not match it."""
+    path = stage_dir(config_name, stage) / "manifest.json"
+    if not path.is_file() or manifest_problem(config_name, stage) is not None:
         return None
+    return json.loads(path.read_text())
 
 
-def write_manifest(config_name: str, stage: str, input_hash: str, inputs: dict[str, Any], files: list[str], summary: dict[str, Any]) -> dict[str, Any]:
-    """Record a finished stage: its inputs, the hash of each file, and a summary of values."""
+def write_manifest(config_name: str, stage: str, input_hash: str, inputs: dict[str, Any], files: list[str], summary: dict[str, Any],
+                   figures: list[Path] = ()) -> dict[str, Any]:
+    """Record a finished stage: its inputs, the hash of each file and figure, and a summary."""
     from . import __version__
 
     folder = stage_dir(config_name, stage)
@@ -120,6 +169,8 @@ def write_manifest(config_name: str, stage: str, input_hash: str, inputs: dict[s
             raise ArtifactError(f"{folder / name}: the stage finished without writing this file")
         hashes[name] = file_sha256(folder / name)
     content = hashlib.sha256(json.dumps(hashes, sort_keys=True).encode()).hexdigest()
+    root = figures_root()
+    drawn = {str(Path(f).resolve().relative_to(root.resolve())): file_sha256(Path(f)) for f in figures}
     manifest = {
         "stage": stage,
         "package_version": __version__,
@@ -127,6 +178,7 @@ def write_manifest(config_name: str, stage: str, input_hash: str, inputs: dict[s
         "inputs": inputs,
         "files": hashes,
         "content_hash": content,
+        "figures": drawn,
         "summary": summary,
     }
     atomic_write_json(folder / "manifest.json", manifest)
@@ -134,11 +186,7 @@ def write_manifest(config_name: str, stage: str, input_hash: str, inputs: dict[s
 
 
 def manifest_is_fresh(config_name: str, stage: str, input_hash: str) -> bool:
+    """Fresh: the manifest is well-formed, every file and figure matches it, and it was made
+    from these inputs."""
     manifest = read_manifest(config_name, stage)
-    if manifest is None or manifest.get("input_hash") != input_hash:
-        return False
-    folder = stage_dir(config_name, stage)
-    for name, digest in manifest.get("files", {}).items():
-        if not (folder / name).is_file() or file_sha256(folder / name) != digest:
-            return False
-    return True
+    return manifest is not None and manifest["input_hash"] == input_hash

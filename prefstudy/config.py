@@ -8,6 +8,7 @@ allowed.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -239,6 +240,8 @@ def _convert(tp: Any, value: Any, key: str, file: str) -> Any:
         (inner, *_rest) = typing.get_args(tp)
         return tuple(_convert(inner, v, f"{key}[{i}]", file) for i, v in enumerate(value))
     if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            fail(f"{value!r} is not a finite number")
         return float(value)
     if tp in (int, str, bool) and type(value) is tp:
         return value
@@ -276,7 +279,24 @@ def _build(cls: type, data: dict, file: str, prefix: str = "") -> Any:
     return cls(**kwargs)
 
 
+def _duplicate(values: tuple, key: str, file: str, same=lambda v: v) -> None:
+    seen: dict = {}
+    for i, v in enumerate(values):
+        if same(v) in seen:
+            raise ConfigError(f"{file}: key '{key}[{i}]': {v!r} repeats '{key}[{seen[same(v)]}]'; give each once")
+        seen[same(v)] = i
+
+
 def _validate(config: StudyConfig, file: str) -> None:
+    if not config.preferences:
+        raise ConfigError(f"{file}: key 'preferences': give at least one sub-preference")
+    if not config.training.models:
+        raise ConfigError(f"{file}: key 'training.models': give at least one model (the paper's: {', '.join(PAPER_MODELS)})")
+    _duplicate(config.training.models, "training.models", file,
+               lambda m: split_model_name(m, config.training.architecture))
+    _duplicate(config.users.betas, "users.betas", file, float)
+    for key in ("batch_sizes", "learning_rates"):
+        _duplicate(getattr(config.training, key), f"training.{key}", file)
     for name, sub in config.preferences.items():
         if not sub.values:
             raise ConfigError(f"{file}: key 'preferences.{name}.values': give at least one value")
@@ -313,6 +333,19 @@ def _validate(config: StudyConfig, file: str) -> None:
                 )
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: set = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(None, None, f"key '{key}' given twice", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def split_model_name(name: str, default_architecture: str = "concat") -> tuple[str, str, str]:
     """``[<architecture>_]<supervision>_<beta>`` -> (architecture, supervision, beta name)."""
     rest, _, beta = name.rpartition("_")
@@ -332,9 +365,14 @@ def load_config(path: str | Path) -> StudyConfig:
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found; pass an existing file such as configs/smoke.yaml")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
     except yaml.YAMLError as error:
-        raise ConfigError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
+    if data is None:
+        raise ConfigError(f"{path}: the file is empty; give at least one section (write '{{}}' for every default)")
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of sections at the top level")
     if "name" in data:

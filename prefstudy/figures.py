@@ -13,7 +13,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
-from .artifacts import atomic_write_bytes
+from .artifacts import atomic_write_bytes, record_figure
 from .kitchen import GOALS, POSITIONS, RECEPTACLES, START, habitat_name, is_fridge
 from .trajectory import Trajectory
 
@@ -29,6 +29,7 @@ def save_figure(fig: Figure, path: Path) -> None:
     metadata = {"Software": None} if fmt == "png" else {"Creator": None, "Producer": None, "CreationDate": None}
     fig.savefig(buffer, format=fmt, dpi=110, bbox_inches="tight", metadata=metadata)
     atomic_write_bytes(Path(path), buffer.getvalue())
+    record_figure(Path(path))
 
 
 def _final_open(trajectory: Trajectory, receptacle: str) -> bool:

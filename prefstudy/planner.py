@@ -149,13 +149,24 @@ def task_hash(task: PlanningTask, k: int, planner: str) -> str:
     return digest.hexdigest()[:24]
 
 
+def _payload_hash(data: dict) -> str:
+    return hashlib.sha256(json.dumps({k: data[k] for k in ("costs", "plans")}, sort_keys=True).encode()).hexdigest()
+
+
 def _result_to_json(result: PlannerResult) -> str:
-    return json.dumps({"label": result.label, "costs": list(result.costs),
-                       "plans": [[[n, list(a)] for n, a in plan] for plan in result.plans]})
+    data = {"label": result.label, "costs": list(result.costs), "plans": [[[n, list(a)] for n, a in plan] for plan in result.plans]}
+    return json.dumps({**data, "sha256": _payload_hash(data)})
 
 
 def _result_from_json(text: str, label: str) -> PlannerResult:
+    """A cached result; an entry whose plans or costs do not match its own hash is damaged.
+
+    Raises:
+        KeyError: for a damaged or edited entry (the caller plans it again).
+    """
     data = json.loads(text)
+    if data.get("sha256") != _payload_hash(data):
+        raise KeyError("sha256")
     plans = tuple(tuple((n, tuple(a)) for n, a in plan) for plan in data["plans"])
     return PlannerResult(label, plans, tuple(data["costs"]))
 
@@ -180,8 +191,8 @@ def solve_all(
         if path is not None and path.exists():
             try:
                 return _result_from_json(path.read_text(), task.label)
-            except (json.JSONDecodeError, KeyError, TypeError):
-                pass  # a damaged cache entry is simply planned again
+            except (json.JSONDecodeError, KeyError, TypeError, AttributeError):
+                pass  # a damaged or edited cache entry is simply planned again (and rewritten)
         result = planner.solve(task, k, timeout_s)
         if path is not None and result.error is None:
             atomic_write_text(path, _result_to_json(result))

@@ -2,26 +2,37 @@
 
 ``python -m prefstudy run --config configs/X.yaml [--from 03] [--to 05] [--force] [--publish]``
 
-Executed copies go to ``runs/<config>/``; a stage whose artifacts are fresh is skipped, so an
-interrupted run resumes at the first missing or stale stage.
+Executed copies go to ``runs/<config>/`` (at the project root); a stage whose artifacts are
+fresh is skipped, so an interrupted run resumes at the first missing or stale stage.
+
+Each notebook runs in a child process (``python -m prefstudy execute``) in its own session,
+so that Ctrl-C reaches the runner alone: it interrupts every kernel and planner of the run,
+waits a few seconds for them to clean up, kills what is left, and says what finished and how
+to resume. One run at a time holds a data folder (an OS lock on ``<data>/<config>/.run.lock``).
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import fcntl
 import json
+import os
+import signal
+import subprocess
 import sys
+import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from .artifacts import PROJECT_ROOT, atomic_write_text
+from .artifacts import PROJECT_ROOT, atomic_write_text, data_root
 from .config import load_config
 from .errors import PrefstudyError
-from .stages import STAGES, is_fresh, variant_names
+from .stages import STAGES, is_fresh, upstream_problem, variant_names
 
 NOTEBOOKS = PROJECT_ROOT / "notebooks"
+RUNS_ROOT = PROJECT_ROOT / "runs"
+STOP_GRACE_S = 4.0  # how long interrupted kernels get to clean up before they are killed
 
 
 def _select(start: str | None, stop: str | None) -> list:
@@ -31,6 +42,8 @@ def _select(start: str | None, stop: str | None) -> list:
             raise PrefstudyError(f"{flag} {value}: no such stage; stages are {', '.join(numbers)}")
     lo = numbers.index(start) if start else 0
     hi = numbers.index(stop) if stop else len(numbers) - 1
+    if lo > hi:
+        raise PrefstudyError(f"--from {start} --to {stop}: the range is empty; --from must not come after --to")
     return list(STAGES[lo : hi + 1])
 
 
@@ -75,6 +88,17 @@ def publishable(notebook: dict) -> dict:
     return out
 
 
+def executed_ok(path: Path) -> bool:
+    """An executed notebook that finished without an error (papermill marks failures)."""
+    try:
+        notebook = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    if notebook.get("metadata", {}).get("papermill", {}).get("exception"):
+        return False
+    return not any(o.get("output_type") == "error" for c in notebook.get("cells", []) for o in c.get("outputs", []))
+
+
 def executed_name(spec, variant: str | None) -> str:
     return spec.notebook if variant is None else f"{spec.id}_{variant}.ipynb"
 
@@ -93,22 +117,135 @@ def publish(runs_dir: Path, stages: list) -> None:
         executed = runs_dir / executed_name(spec, default_variant(spec))
         if not executed.is_file():
             raise PrefstudyError(f"{executed}: no executed notebook to publish; run without --publish first")
+        if not executed_ok(executed):
+            raise PrefstudyError(f"{executed}: its execution failed; fix the error and run again before --publish")
         data = publishable(json.loads(executed.read_text()))
         atomic_write_text(NOTEBOOKS / spec.notebook, json.dumps(data, indent=1, ensure_ascii=False) + "\n")
         print(f"published {NOTEBOOKS / spec.notebook}")
 
 
-def _run_variant(config, spec, variant, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int) -> str:
-    label = spec.name if variant is None else f"{spec.name} {variant}"
-    output = runs_dir / executed_name(spec, variant)
-    if not force and is_fresh(config, spec.id, variant) and output.is_file():
-        return f"[{spec.number}] {label}: up to date, skipped"
-    print(f"[{spec.number}] {label}: running {spec.notebook}", flush=True)
-    started = time.perf_counter()
-    execute_stage(NOTEBOOKS / spec.notebook, output, config_path, cell_timeout_s, None if variant is None else {"model": variant})
-    if not is_fresh(config, spec.id, variant):
-        raise PrefstudyError(f"{spec.notebook}: finished without recording its artifacts (data/{config.name}/{spec.id}/manifest.json)")
-    return f"[{spec.number}] {label}: done in {time.perf_counter() - started:.1f} s"
+class RunLock:
+    """An exclusive OS lock on one config's data folder, naming its holder's PID."""
+
+    def __init__(self, config_name: str, config_file: Path) -> None:
+        self.path = data_root() / config_name / ".run.lock"
+        self.config_file = config_file
+        self.handle = None
+
+    def __enter__(self) -> RunLock:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.handle = open(self.path, "a+")
+        try:
+            fcntl.flock(self.handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.handle.seek(0)
+            holder = self.handle.read().strip() or "unknown"
+            self.handle.close()
+            raise PrefstudyError(f"{self.path}: another run of {self.config_file} holds this data folder (PID {holder}); "
+                                 "wait for it to finish or stop it") from None
+        self.handle.seek(0)
+        self.handle.truncate()
+        self.handle.write(str(os.getpid()))
+        self.handle.flush()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.handle is not None:
+            fcntl.flock(self.handle, fcntl.LOCK_UN)
+            self.handle.close()
+
+
+class Child:
+    """One notebook executing in a child process (its own session)."""
+
+    def __init__(self, label: str, variant: str | None, args: list[str]) -> None:
+        self.label = label
+        self.variant = variant
+        self.log = tempfile.TemporaryFile(mode="w+")
+        self.started = time.perf_counter()
+        self.process = subprocess.Popen([sys.executable, "-m", "prefstudy", "execute", *args], cwd=PROJECT_ROOT,
+                                        stdout=subprocess.DEVNULL, stderr=self.log, start_new_session=True)
+
+    def error(self) -> str:
+        self.log.seek(0)
+        lines = [line[len("error: "):].strip() for line in self.log if line.startswith("error: ")]
+        return lines[-1] if lines else f"exited with status {self.process.returncode}"
+
+
+def _descendants(pid: int) -> list:
+    import psutil
+
+    try:
+        parent = psutil.Process(pid)
+        return [parent, *parent.children(recursive=True)]
+    except psutil.NoSuchProcess:
+        return []
+
+
+def stop_children(children: list[Child]) -> None:
+    """Interrupt every process of the children (kernels and planners included: the kernels
+    run their cleanup on KeyboardInterrupt), then kill whatever is left after a grace period."""
+    import psutil
+
+    processes = [p for c in children for p in _descendants(c.process.pid)]
+    for p in processes:
+        try:
+            p.send_signal(signal.SIGINT)
+        except psutil.NoSuchProcess:
+            pass
+    _, alive = psutil.wait_procs(processes, timeout=STOP_GRACE_S)
+    for p in alive:
+        try:
+            p.kill()
+        except psutil.NoSuchProcess:
+            pass
+    psutil.wait_procs(alive, timeout=2)
+    for c in children:
+        c.process.wait()
+
+
+def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int, done: list[str]) -> None:
+    """Run the stale variants of one stage, ``training.parallel`` at a time for models."""
+    todo = []
+    for variant in variant_names(config, spec):
+        label = spec.name if variant is None else f"{spec.name} {variant}"
+        output = runs_dir / executed_name(spec, variant)
+        if not force and is_fresh(config, spec.id, variant) and executed_ok(output):
+            print(f"[{spec.number}] {label}: up to date, skipped", flush=True)
+            continue
+        args = [str(NOTEBOOKS / spec.notebook), str(output), str(config_path), str(cell_timeout_s)]
+        todo.append((label, variant, args + ([variant] if variant else [])))
+    problem = upstream_problem(config, spec) if todo else None
+    if problem is not None:
+        raise PrefstudyError(problem)
+    workers = config.training.parallel if spec.variants else 1
+    running: list[Child] = []
+    failed: list[str] = []
+    try:
+        while todo or running:
+            while todo and len(running) < workers and not failed:
+                label, variant, args = todo.pop(0)
+                print(f"[{spec.number}] {label}: running {spec.notebook}", flush=True)
+                running.append(Child(label, variant, args))
+            time.sleep(0.1)
+            for child in [c for c in running if c.process.poll() is not None]:
+                running.remove(child)
+                if child.process.returncode == 0 and is_fresh(config, spec.id, child.variant):
+                    done.append(child.label)
+                    print(f"[{spec.number}] {child.label}: done in {time.perf_counter() - child.started:.1f} s", flush=True)
+                elif child.process.returncode == 0:
+                    failed.append(f"{spec.notebook}: finished without recording its artifacts "
+                                  f"({data_root() / config.name / spec.id}/manifest.json)")
+                else:
+                    failed.append(child.error())
+            if failed and not running:
+                todo.clear()
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the cleanup short
+        stop_children(running)
+        raise
+    if failed:
+        raise PrefstudyError(failed[0] + (f" (and {len(failed) - 1} more failures)" if len(failed) > 1 else ""))
 
 
 def run_chain(config_path: Path, start: str | None, stop: str | None, force: bool, publish_after: bool,
@@ -119,17 +256,19 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
     # the notebooks run in the project root: hand them a path that holds there
     resolved = Path(config_path).resolve()
     config_path = resolved.relative_to(PROJECT_ROOT) if resolved.is_relative_to(PROJECT_ROOT) else resolved
-    for spec in stages:
-        variants = variant_names(config, spec)
-        workers = config.training.parallel if spec.variants else 1
-        # independent models train in parallel processes (one papermill kernel each)
-        with ThreadPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_run_variant, config, spec, v, Path(config_path), runs_dir, force, cell_timeout_s) for v in variants]
-            for future in futures:
-                print(future.result(), flush=True)
+    done: list[str] = []
+    with RunLock(config.name, config_path):
+        try:
+            for spec in stages:
+                _run_stage(config, spec, Path(config_path), runs_dir, force, cell_timeout_s, done)
+        except KeyboardInterrupt:
+            print(f"interrupted: {len(done)} notebook(s) finished this run ({', '.join(done) or 'none'}); "
+                  f"resume with: python -m prefstudy run --config {config_path}", file=sys.stderr, flush=True)
+            raise SystemExit(130) from None
     if publish_after:
         publish(runs_dir, stages)
-    print(f"results: executed notebooks in {runs_dir}/, artifacts in data/{config.name}/, figures in figures/{config.name}/")
+    figures = Path(os.environ.get("PREFSTUDY_FIGURES", PROJECT_ROOT / "figures"))
+    print(f"results: executed notebooks in {runs_dir}/, artifacts in {data_root() / config.name}/, figures in {figures / config.name}/")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -141,12 +280,23 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--to", dest="stop")
     run.add_argument("--force", action="store_true", help="rerun stages even when their artifacts are fresh")
     run.add_argument("--publish", action="store_true", help="copy the executed notebooks back to notebooks/")
-    run.add_argument("--runs-dir", type=Path, default=Path("runs"))
+    run.add_argument("--runs-dir", type=Path, default=RUNS_ROOT, help="where executed notebooks go (default: runs/ at the project root)")
     run.add_argument("--cell-timeout", type=int, default=1800, help="seconds a notebook cell may run")
+    execute = sub.add_parser("execute", help="(internal) execute one notebook; the runner's child process")
+    execute.add_argument("notebook", type=Path)
+    execute.add_argument("output", type=Path)
+    execute.add_argument("config", type=Path)
+    execute.add_argument("timeout", type=int)
+    execute.add_argument("model", nargs="?")
     args = parser.parse_args(argv)
     try:
-        run_chain(args.config, args.start, args.stop, args.force, args.publish, args.runs_dir, args.cell_timeout)
+        if args.command == "execute":
+            execute_stage(args.notebook, args.output, args.config, args.timeout, None if args.model is None else {"model": args.model})
+        else:
+            run_chain(args.config, args.start, args.stop, args.force, args.publish, args.runs_dir, args.cell_timeout)
     except PrefstudyError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return 130
     return 0

@@ -10,7 +10,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .artifacts import manifest_is_fresh, read_manifest, stage_dir, write_manifest
+from .artifacts import (
+    atomic_write_bytes,
+    atomic_write_text,
+    drawn_figures,
+    manifest_is_fresh,
+    manifest_problem,
+    read_manifest,
+    stage_dir,
+    write_manifest,
+)
 from .config import StudyConfig
 from .errors import ArtifactError
 
@@ -79,14 +88,18 @@ def _stage_key(spec: StageSpec, variant: str | None) -> str:
 
 
 def upstream_hash(config: StudyConfig, spec: StageSpec) -> str | None:
-    """Content hash of a finished stage; None when it has not finished.
+    """Content hash of a finished stage whose files still match their manifest; None when it
+    has not finished, or when a file of it changed (so that every stage downstream is stale).
 
     For a stage with variants: a hash over the variants that have finished (a table can be
-    drawn from the models trained so far), None when none has.
+    drawn from the models trained so far), None when none has, or when one is damaged.
     """
     found = {}
     for variant in variant_names(config, spec):
-        manifest = read_manifest(config.name, _stage_key(spec, variant))
+        key = _stage_key(spec, variant)
+        if manifest_problem(config.name, key) is not None:
+            return None
+        manifest = read_manifest(config.name, key)
         if manifest is not None:
             found[str(variant)] = manifest["content_hash"]
         elif not spec.variants:
@@ -96,14 +109,54 @@ def upstream_hash(config: StudyConfig, spec: StageSpec) -> str | None:
     return found["None"] if not spec.variants else hashlib.sha256(json.dumps(found, sort_keys=True).encode()).hexdigest()
 
 
-def stage_inputs(config: StudyConfig, spec: StageSpec, variant: str | None = None) -> dict[str, Any]:
-    """What a stage is produced from: its config sections, its upstream content hashes, the
-    package's code and the notebook's cells."""
+# Keys that schedule work but do not change what a model learns: they are not part of a stage's identity.
+SCHEDULING_KEYS = {"training": ("models", "parallel")}
+
+
+def _identity_section(config: StudyConfig, name: str) -> Any:
+    section = config.section(name)
+    for key in SCHEDULING_KEYS.get(name, ()):
+        section.pop(key, None)
+    return section
+
+
+def notebook_parameters(spec: StageSpec) -> dict[str, Any]:
+    """The defaults of the notebook's ``parameters`` cell (plain literals), by name."""
+    import ast
+
+    path = Path(__file__).resolve().parent.parent / "notebooks" / spec.notebook
+    cells = json.loads(path.read_text())["cells"]
+    cell = next(c for c in cells if "parameters" in c.get("metadata", {}).get("tags", []))
+    out = {}
+    for node in ast.parse("".join(cell["source"])).body:
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            out[node.target.id] = ast.literal_eval(node.value)
+        elif isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Name):
+            out[node.targets[0].id] = ast.literal_eval(node.value)
+    return out
+
+
+# Parameters that name the run rather than change it: the config (its content is in the
+# identity) and the model (the variant).
+RUN_PARAMETERS = ("config", "model")
+
+
+def identity_parameters(spec: StageSpec, given: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The effective notebook parameters that are part of the stage's identity."""
+    values = {**notebook_parameters(spec), **(given or {})}
+    return {k: v for k, v in values.items() if k not in RUN_PARAMETERS}
+
+
+def stage_inputs(config: StudyConfig, spec: StageSpec, variant: str | None = None,
+                 parameters: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What a stage is produced from: its config sections (less scheduling keys), its upstream
+    content hashes, the package's code, the notebook's cells and its effective parameters."""
     from . import __version__
 
     upstream = {name: upstream_hash(config, STAGE_BY_ID[name]) for name in spec.upstream}
     return {
-        "config": {s: config.section(s) for s in spec.sections},
+        "config": {s: _identity_section(config, s) for s in spec.sections},
+        "parameters": identity_parameters(spec, parameters),
         "upstream": upstream,
         "package_version": __version__,
         "code": code_hash(),
@@ -114,6 +167,19 @@ def stage_inputs(config: StudyConfig, spec: StageSpec, variant: str | None = Non
 
 def input_hash(inputs: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()
+
+
+def upstream_problem(config: StudyConfig, spec: StageSpec) -> str | None:
+    """One line naming an upstream file that no longer matches its manifest (edited,
+    truncated, deleted) and the command that rebuilds it; None when every upstream file that
+    exists is intact."""
+    for name in spec.upstream:
+        upstream = STAGE_BY_ID[name]
+        for variant in variant_names(config, upstream):
+            problem = manifest_problem(config.name, _stage_key(upstream, variant))
+            if problem is not None:
+                return f"{problem}; rebuild it: python -m prefstudy run --config configs/{config.name}.yaml --from {name[:2]}"
+    return None
 
 
 def is_fresh(config: StudyConfig, stage: str, variant: str | None = None) -> bool:
@@ -129,16 +195,23 @@ class Stage:
     spec: StageSpec
     variant: str | None = None
 
+    parameters: dict[str, Any] | None = None
+
     @classmethod
-    def open(cls, config: StudyConfig, stage: str, variant: str | None = None) -> Stage:
-        """Start ``stage``; its upstream stages must have finished.
+    def open(cls, config: StudyConfig, stage: str, variant: str | None = None, parameters: dict[str, Any] | None = None) -> Stage:
+        """Start ``stage``; its upstream stages must have finished, and their files must still
+        match their manifests (a stage never reads an edited or damaged artifact).
 
         Raises:
-            ArtifactError: naming the missing upstream stage and how to produce it.
+            ArtifactError: naming the missing or changed upstream file and how to rebuild it.
         """
         spec = stage_spec(stage)
+        problem = upstream_problem(config, spec)
+        if problem is not None:
+            raise ArtifactError(problem)
         for name in spec.upstream:
-            if upstream_hash(config, STAGE_BY_ID[name]) is None:
+            upstream = STAGE_BY_ID[name]
+            if upstream_hash(config, upstream) is None:
                 raise ArtifactError(
                     f"{stage_dir(config.name, name)}/manifest.json: missing; run stage {name} first "
                     f"(python -m prefstudy run --config configs/{config.name}.yaml --to {name[:2]})"
@@ -146,7 +219,11 @@ class Stage:
         if spec.variants and variant not in config.training.models:
             raise ArtifactError(f"stage {stage}: model {variant!r} is not in training.models of configs/{config.name}.yaml")
         stage_dir(config.name, _stage_key(spec, variant)).mkdir(parents=True, exist_ok=True)
-        return cls(config, spec, variant)
+        if parameters is None:
+            from .notebook import current_parameters
+
+            parameters = current_parameters()
+        return cls(config, spec, variant, parameters)
 
     @property
     def folder(self) -> Path:
@@ -161,7 +238,27 @@ class Stage:
             raise ArtifactError(f"{path}: artifact missing; rerun stage {stage}")
         return path
 
+    def write_csv(self, name: str, frame: Any, **options: Any) -> Path:
+        """Write a DataFrame as ``name`` in the stage's folder, atomically."""
+        atomic_write_text(self.path(name), frame.to_csv(**options))
+        return self.path(name)
+
+    def write_torch(self, name: str, value: Any) -> Path:
+        """``torch.save`` into the stage's folder, atomically."""
+        import io
+
+        import torch
+
+        buffer = io.BytesIO()
+        torch.save(value, buffer)
+        atomic_write_bytes(self.path(name), buffer.getvalue())
+        return self.path(name)
+
     def finish(self, files: list[str], summary: dict[str, Any]) -> dict[str, Any]:
-        """Write the manifest (after every artifact is in place)."""
-        inputs = stage_inputs(self.config, self.spec, self.variant)
-        return write_manifest(self.config.name, _stage_key(self.spec, self.variant), input_hash(inputs), inputs, files, summary)
+        """Write the manifest (after every artifact is in place), with the figures this
+        kernel drew for the config."""
+        inputs = stage_inputs(self.config, self.spec, self.variant, self.parameters)
+        from .artifacts import figures_root
+
+        mine = [f for f in drawn_figures() if f.resolve().is_relative_to((figures_root() / self.config.name).resolve())]
+        return write_manifest(self.config.name, _stage_key(self.spec, self.variant), input_hash(inputs), inputs, files, summary, mine)

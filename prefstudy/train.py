@@ -182,7 +182,9 @@ def train_one(
     state = {"step": 0, "best_val": math.inf, "best_state": None, "best_weights": None, "best_loss": math.inf, "bad": 0,
              "history": [], "perm": None, "done": False, "running": 0.0}
     # a checkpoint resumes only the run that wrote it: same training config, grid point, seed and data
-    key = json.dumps([dataclasses.asdict(t), dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(),
+    # scheduling keys (the other models, how many train at once, the grid's other points) do not change this run
+    identity = {k: v for k, v in dataclasses.asdict(t).items() if k not in ("models", "parallel", "batch_sizes", "learning_rates")}
+    key = json.dumps([identity, dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(),
                       list(head_sizes), architecture], sort_keys=True)
     saved = load_checkpoint(checkpoint) if checkpoint.exists() else None
     if saved is not None and saved.get("key") == key:

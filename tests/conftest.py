@@ -1,3 +1,6 @@
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -41,3 +44,21 @@ def write_config(tmp_path):
 @pytest.fixture
 def tiny_config(write_config):
     return load_config(write_config(TINY, "tiny"))
+
+
+def run_chain(tmp, *extra, config="configs/smoke.yaml", cwd=None, **popen):
+    """``python -m prefstudy run`` with artifacts, figures and executed notebooks under tmp."""
+    env = {**os.environ, "PREFSTUDY_DATA": str(tmp / "data"), "PREFSTUDY_FIGURES": str(tmp / "figures"), "MPLBACKEND": "agg"}
+    return subprocess.run(
+        [sys.executable, "-m", "prefstudy", "run", "--config", str(config), "--runs-dir", str(tmp / "runs"), *extra],
+        cwd=cwd or ROOT, env=env, capture_output=True, text=True, timeout=1500, **popen,
+    )
+
+
+@pytest.fixture(scope="session")
+def smoke_chain(tmp_path_factory):
+    """The whole smoke chain, run once per test session (treat it as read-only)."""
+    tmp = tmp_path_factory.mktemp("chain")
+    first = run_chain(tmp)
+    assert first.returncode == 0, first.stderr[-3000:]
+    return tmp, first

@@ -1,9 +1,6 @@
 """The whole chain on configs/smoke.yaml through papermill, into a temporary folder."""
 
 import json
-import os
-import subprocess
-import sys
 
 import pytest
 
@@ -12,23 +9,7 @@ from prefstudy.config import load_config
 from prefstudy.errors import ArtifactError
 from prefstudy.runner import executed_name, publishable
 from prefstudy.stages import STAGES, Stage, is_fresh, variant_names
-from tests.conftest import ROOT
-
-
-def run_chain(tmp, *extra):
-    env = {**os.environ, "PREFSTUDY_DATA": str(tmp / "data"), "PREFSTUDY_FIGURES": str(tmp / "figures"), "MPLBACKEND": "agg"}
-    return subprocess.run(
-        [sys.executable, "-m", "prefstudy", "run", "--config", "configs/smoke.yaml", "--runs-dir", str(tmp / "runs"), *extra],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=1500,
-    )
-
-
-@pytest.fixture(scope="module")
-def smoke_chain(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("chain")
-    first = run_chain(tmp)
-    assert first.returncode == 0, first.stderr[-3000:]
-    return tmp, first
+from tests.conftest import ROOT, run_chain
 
 
 def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):

@@ -1,0 +1,240 @@
+"""Fault injection: every damaged, edited or concurrent case ends in a clear one-line error or
+a rebuild, never in a wrong artifact counted fresh (issue 16).
+
+Each case copies the session's smoke chain, breaks one thing, and asserts three things: the
+exit code, the one-line message, and that no wrong artifact is left fresh.
+"""
+
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import psutil
+import pytest
+
+from prefstudy.artifacts import read_manifest
+from prefstudy.config import load_config
+from prefstudy.planner import PlannerResult, _result_from_json, _result_to_json
+from prefstudy.runner import RUNS_ROOT, RunLock, executed_ok
+from prefstudy.stages import is_fresh
+from tests.conftest import ROOT, run_chain
+
+SMOKE = ROOT / "configs/smoke.yaml"
+
+
+@pytest.fixture
+def chain(smoke_chain, tmp_path, monkeypatch):
+    """A private copy of the smoke chain's data, figures and executed notebooks."""
+    source, _ = smoke_chain
+    for part in ("data", "figures", "runs"):
+        shutil.copytree(source / part, tmp_path / part, symlinks=True)
+    monkeypatch.setenv("PREFSTUDY_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("PREFSTUDY_FIGURES", str(tmp_path / "figures"))
+    return tmp_path
+
+
+def one_line(result) -> str:
+    lines = [line for line in result.stderr.splitlines() if line.startswith("error:") or line.startswith("interrupted:")]
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    return lines[0]
+
+
+def stage(tmp, name):
+    return tmp / "data/smoke" / name
+
+
+def test_edited_baselines_are_refused_then_rebuilt(chain):
+    table = (chain / "figures/smoke/table1.md").read_text()
+    baselines = stage(chain, "04_targets_and_baselines/baselines.csv")
+    original = baselines.read_bytes()
+    lines = baselines.read_text().splitlines(keepends=True)
+    row = next(i for i, line in enumerate(lines) if line.startswith("PR,none,TPR,"))
+    lines[row] = "PR,none,TPR,0.5" + lines[row][len("PR,none,TPR,") + len(lines[row].split(",")[3]):]
+    baselines.write_text("".join(lines))  # one number edited
+    assert baselines.read_bytes() != original
+    forced = run_chain(chain, "--from", "06", "--force")
+    assert forced.returncode == 2 and "baselines.csv: changed since its stage wrote it" in one_line(forced)
+    assert "--from 04" in one_line(forced)
+    assert (chain / "figures/smoke/table1.md").read_text() == table  # nothing was built on the edit
+    plain = run_chain(chain)
+    assert plain.returncode == 0, plain.stderr[-2000:]
+    assert "[04] targets_and_baselines: done" in plain.stdout
+    assert baselines.read_bytes() == original and (chain / "figures/smoke/table1.md").read_text() == table
+    assert is_fresh(load_config(SMOKE), "06_results_table")
+
+
+def test_rewritten_costs_make_the_chain_rebuild_them(chain):
+    costs = stage(chain, "03_simulated_users/costs.npz")
+    original = costs.read_bytes()
+    arrays = dict(np.load(costs))
+    arrays["costs"] = arrays["costs"] + 1.0
+    np.savez(costs, **arrays)  # a valid archive with wrong numbers
+    config = load_config(SMOKE)
+    assert not is_fresh(config, "03_simulated_users") and not is_fresh(config, "04_targets_and_baselines")
+    plain = run_chain(chain)
+    assert plain.returncode == 0 and "[03] simulated_users: done" in plain.stdout, plain.stderr[-2000:]
+    assert costs.read_bytes() == original and is_fresh(config, "06_results_table")
+
+
+def test_notebook_parameters_are_part_of_the_stage(chain):
+    env_run = dict(cwd=ROOT, capture_output=True, text=True, timeout=600,
+                   env={**__import__("os").environ, "MPLBACKEND": "agg"})
+    notebook = str(ROOT / "notebooks/04_targets_and_baselines.ipynb")
+    few = subprocess.run([sys.executable, "-m", "papermill", notebook, str(chain / "out.ipynb"), "-p", "config", str(SMOKE),
+                          "-p", "bootstrap_draws", "5"], **env_run)
+    assert few.returncode == 0, few.stderr[-2000:]
+    manifest = read_manifest("smoke", "04_targets_and_baselines")
+    assert manifest["inputs"]["parameters"]["bootstrap_draws"] == 5
+    assert not is_fresh(load_config(SMOKE), "04_targets_and_baselines")  # the runner will redo it with the defaults
+    misspelt = subprocess.run([sys.executable, "-m", "papermill", notebook, str(chain / "bad.ipynb"), "-p", "conifg", str(SMOKE)],
+                              **env_run)
+    assert misspelt.returncode != 0 and "notebook parameter 'conifg' is unknown" in misspelt.stderr
+    assert not (chain / "data/default").exists()  # the default config was not run in its place
+
+
+def test_a_second_run_of_the_same_config_is_refused(chain):
+    with RunLock("smoke", SMOKE):
+        second = run_chain(chain)
+    line = one_line(second)
+    assert second.returncode == 2 and "another run of" in line and f"PID {__import__('os').getpid()}" in line
+    assert ".run.lock" in line
+
+
+def test_a_failed_execution_is_never_counted_done_nor_published(chain):
+    executed = chain / "runs/smoke/06_results_table.ipynb"
+    assert executed_ok(executed)
+    notebook = json.loads(executed.read_text())
+    notebook["metadata"]["papermill"]["exception"] = True
+    executed.write_text(json.dumps(notebook))
+    assert not executed_ok(executed)
+    again = run_chain(chain, "--from", "06")
+    assert again.returncode == 0 and "[06] results_table: running" in again.stdout
+    assert executed_ok(executed)
+    assert RUNS_ROOT == ROOT / "runs"  # executed notebooks are anchored at the project root, like data/
+
+
+def test_scheduling_keys_do_not_retrain(chain, tmp_path):
+    text = SMOKE.read_text().replace("  max_epochs: 2\n", "  max_epochs: 2\n  parallel: 1\n")
+    text = text.replace(", set_distribution_none]", "]")
+    (tmp_path / "cfg").mkdir()
+    config = tmp_path / "cfg/smoke.yaml"
+    config.write_text(text)
+    result = run_chain(chain, "--to", "05", config=config)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "running 05" not in result.stdout and result.stdout.count("05] train_model") == 12
+
+
+@pytest.mark.parametrize("text, message", [
+    ("training:\n  models: []\n", "key 'training.models': give at least one model"),
+    ("training:\n  models: [single_10, single_10]\n", "key 'training.models[1]': 'single_10' repeats"),
+    ("users:\n  betas: [10, 10.0]\n", "key 'users.betas[1]': 10.0 repeats"),
+    ("preferences: {}\n", "key 'preferences': give at least one sub-preference"),
+    ("training:\n  max_epochs: .nan\n", "key 'training.max_epochs': nan is not a finite number"),
+    ("training:\n  max_epochs: .inf\n", "key 'training.max_epochs': inf is not a finite number"),
+    ("# only a comment\n", "the file is empty"),
+    ("seed: 1\nseed: 2\n", "not valid YAML at line 2, column 1: key 'seed' given twice"),
+    ("seed: [1\n", "not valid YAML at line 2, column 1"),
+])
+def test_bad_configs_are_refused_before_any_stage(tmp_path, text, message):
+    config = tmp_path / "bad.yaml"
+    config.write_text(text)
+    result = run_chain(tmp_path, config=config)
+    assert result.returncode == 2 and message in one_line(result) and str(config) in one_line(result)
+    assert not (tmp_path / "data").exists() or not any((tmp_path / "data").rglob("manifest.json"))
+
+
+def test_missing_figures_are_redrawn(chain):
+    storyboard = chain / "figures/smoke/storyboard.png"
+    heatmap = chain / "figures/smoke/table1_heatmap.png"
+    storyboard.unlink()
+    heatmap.unlink()
+    config = load_config(SMOKE)
+    assert not is_fresh(config, "02_trajectory_pool") and not is_fresh(config, "06_results_table")
+    result = run_chain(chain)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert storyboard.is_file() and heatmap.is_file() and is_fresh(config, "06_results_table")
+
+
+def test_damaged_artifacts_give_one_line_naming_the_file(chain):
+    from prefstudy.artifacts import load_npz
+    from prefstudy.errors import ArtifactError
+
+    train = stage(chain, "03_simulated_users/train.npz")
+    data = train.read_bytes()
+    train.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ArtifactError, match=r"train\.npz: not a valid \.npz archive"):
+        load_npz(train)
+    manifest = stage(chain, "05_train_model/single_10/manifest.json")
+    manifest.write_text(manifest.read_text()[:40])
+    forced = run_chain(chain, "--from", "06", "--force")
+    assert forced.returncode == 2 and "single_10/manifest.json: damaged" in one_line(forced)
+    stage(chain, "04_targets_and_baselines/manifest.json").write_text("[]")
+    assert not is_fresh(load_config(SMOKE), "04_targets_and_baselines")
+
+
+def test_an_edited_planner_cache_entry_is_not_trusted():
+    result = PlannerResult("p", ((("nav", ("a", "robot_0")),),), (3,))
+    text = _result_to_json(result)
+    assert _result_from_json(text, "p") == result
+    edited = json.loads(text)
+    edited["costs"] = [2]
+    with pytest.raises(KeyError):
+        _result_from_json(json.dumps(edited), "p")
+
+
+def test_ctrl_c_stops_the_run_and_a_rerun_resumes_to_the_same_bytes(chain):
+    import os
+
+    model = chain / "data/smoke/05_train_model/distribution_none"
+    want = (model / "evaluation.csv").read_bytes()
+    env = {**os.environ, "PREFSTUDY_DATA": str(chain / "data"), "PREFSTUDY_FIGURES": str(chain / "figures"), "MPLBACKEND": "agg"}
+    run = subprocess.Popen([sys.executable, "-m", "prefstudy", "run", "--config", str(SMOKE), "--runs-dir", str(chain / "runs"),
+                            "--from", "05", "--force"], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    family = []
+    while time.time() < deadline:  # wait until a kernel is training
+        family = psutil.Process(run.pid).children(recursive=True)
+        if any("ipykernel" in " ".join(p.cmdline()) for p in family if p.is_running()):
+            break
+        time.sleep(0.2)
+    time.sleep(3)
+    family = psutil.Process(run.pid).children(recursive=True)
+    assert family, "the runner started no child"
+    started = time.time()
+    run.send_signal(signal.SIGINT)
+    _, stderr = run.communicate(timeout=30)
+    assert time.time() - started < 10 and run.returncode == 130
+    lines = [line for line in stderr.splitlines() if line.startswith("interrupted:")]
+    assert len(lines) == 1 and "resume with: python -m prefstudy run --config" in lines[0] and "Traceback" not in stderr
+    time.sleep(0.5)
+    assert not [p for p in family if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    resumed = run_chain(chain, "--from", "05")
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert (model / "evaluation.csv").read_bytes() == want
+
+
+def test_smaller_cases(chain, tmp_path):
+    import os
+    import stat
+
+    from prefstudy.artifacts import atomic_write_text
+
+    empty = run_chain(chain, "--from", "05", "--to", "03")
+    assert empty.returncode == 2 and "--from 05 --to 03: the range is empty" in one_line(empty)
+    atomic_write_text(tmp_path / "a.txt", "x")
+    assert stat.S_IMODE(os.stat(tmp_path / "a.txt").st_mode) == 0o666 & ~_umask()
+    again = run_chain(chain, "--to", "02")
+    assert again.returncode == 0 and "without encryption" not in again.stdout + again.stderr
+    assert f"artifacts in {chain / 'data/smoke'}/" in again.stdout  # the data root it really used
+
+
+def _umask():
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
