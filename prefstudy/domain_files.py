@@ -11,7 +11,7 @@ import pandas as pd
 from .artifacts import atomic_write_json, atomic_write_text
 from .compile import PlanningTask, pddl3_task, planning_task, soft_goals, study_episodes
 from .config import StudyConfig
-from .errors import ArtifactError
+from .errors import ArtifactError, ConfigError
 from .kitchen import (
     GOALS,
     OBJECTS,
@@ -45,8 +45,15 @@ def episode_table(config: StudyConfig) -> pd.DataFrame:
 
 
 def soft_goal_table(config: StudyConfig, episode: Episode, preference: int) -> pd.DataFrame:
-    """The soft goals standing for one preference: PDDL3 form, compiled literal and weight."""
-    goals = soft_goals(episode, preference_space(config), preference, config.planner)
+    """The soft goals standing for one preference: PDDL3 form, compiled literal and weight.
+
+    Raises:
+        ConfigError: when ``preference`` (notebook 01's ``example_preference``) is no preference id.
+    """
+    space = preference_space(config)
+    if not (isinstance(preference, int) and 0 <= preference < space.size):
+        raise ConfigError(f"notebook parameter 'example_preference': {preference!r} is not a preference id; give 0 to {space.size - 1}")
+    goals = soft_goals(episode, space, preference, config.planner)
     return pd.DataFrame([{"soft goal": g.name, "PDDL3": g.pddl3, "compiled literal": g.literal, "weight": g.weight} for g in goals])
 
 

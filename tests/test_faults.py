@@ -238,3 +238,13 @@ def _umask():
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def test_a_bad_notebook_parameter_value_names_the_parameter():
+    from prefstudy.config import StudyConfig
+    from prefstudy.domain_files import soft_goal_table
+    from prefstudy.errors import ConfigError
+    from prefstudy.kitchen import Episode
+
+    with pytest.raises(ConfigError, match=r"notebook parameter 'example_preference': 99 is not a preference id; give 0 to 26"):
+        soft_goal_table(StudyConfig(name="x"), Episode("e", ()), 99)
