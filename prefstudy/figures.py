@@ -230,3 +230,22 @@ def calibration_figure(fits: dict[str, dict], target: dict[tuple[str, str], floa
         row[2].set_title(f"residuals (sum of squares {fit['loss']:.4f})", fontsize=9)
     fig.tight_layout()
     return fig
+
+
+def active_query_figure(curves: pd.DataFrame, metric: str = "TPR") -> Figure:
+    """``metric`` against the number of queries, one panel per users' beta (assumed = true),
+    one line per strategy with its 95% bootstrap band over sessions."""
+    part = curves[(curves.metric == metric) & (curves.beta == curves.assumed)]
+    levels = list(dict.fromkeys(part.beta))
+    fig, axes = plt.subplots(1, len(levels), figsize=(3.3 * len(levels), 3.0), sharey=True)
+    for ax, beta in zip(np.atleast_1d(axes), levels):
+        for strategy, group in part[part.beta == beta].groupby("strategy", sort=False):
+            ax.plot(group.queries, group.estimate, marker="o", ms=3, label=strategy.replace("_", " "))
+            ax.fill_between(group.queries, group.low, group.high, alpha=0.2)
+        ax.set_title("noise-free users" if beta == "none" else f"users at β = {beta}", fontsize=9)
+        ax.set_xlabel("queries asked")
+        ax.set_xticks(range(1, int(part.queries.max()) + 1))
+    np.atleast_1d(axes)[0].set_ylabel(f"{metric} of the posterior's MAP")
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig

@@ -145,3 +145,12 @@ def robustness_table(matched: pd.DataFrame, other: pd.DataFrame, models: list[st
             row[f"ratio ({name})"] = row[f"TPR ({name})"] / row[f"Bayes-optimal ({name})"] if row[f"TPR ({name})"] is not None else None
         out.append(row)
     return pd.DataFrame(out).set_index(["model", "β"]).astype(float).round(3)
+
+
+def best_paper_model(config: StudyConfig) -> str | None:
+    """The paper's model (``concat``, Table I's 11) with the highest TPR averaged over
+    beta_eval; None when none is trained."""
+    rows, _ = gather_rows(config)
+    paper = {m for _, _, m in TABLE1_COLUMNS[:11]}
+    tpr = rows[(rows.metric == "TPR") & rows.model.isin(paper)].groupby("model").estimate.mean()
+    return None if tpr.empty else str(tpr.idxmax())

@@ -15,6 +15,7 @@ from tests.conftest import ROOT, run_chain
 def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
     tmp, _ = smoke_chain
     monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))
+    monkeypatch.setenv("PREFSTUDY_FIGURES", str(tmp / "figures"))
     config = load_config(ROOT / "configs/smoke.yaml")
     for spec in STAGES:
         for variant in variant_names(config, spec):

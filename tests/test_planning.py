@@ -8,7 +8,7 @@ from prefstudy.compile import planning_task, study_episodes
 from prefstudy.errors import PlanningError
 from prefstudy.features import trajectory_features
 from prefstudy.kitchen import Episode, habitat_solution
-from prefstudy.planner import SymKPlanner, parse_plan, solve_all, task_hash
+from prefstudy.planner import SymKPlanner, _payload_hash, parse_plan, solve_all, task_hash
 from prefstudy.pool import assemble_pool, load_pool, plan_pool, save_pool
 from prefstudy.preferences import preference_space
 from prefstudy.trajectory import (
@@ -104,6 +104,7 @@ def test_corrupted_cached_plan_names_episode_plan_and_step(tiny_config, tmp_path
     plan = data["plans"][0]
     pick = next(i for i, (name, _) in enumerate(plan) if name == "pick")
     data["plans"][0] = plan[:pick - 2] + plan[pick:]  # drop the navigation and the opening
+    data["sha256"] = _payload_hash(data)  # re-signed, as a bug in the planner's own output would be
     path.write_text(json.dumps(data))
     with pytest.raises(PlanningError, match=r"episode ep00, ep00/p00 plan 1, step \d+ pick"):
         plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
