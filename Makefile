@@ -49,6 +49,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_dataset.py
 	$(PY) benchmarks/bench_targets.py
 	$(PY) benchmarks/bench_training.py
+	$(PY) benchmarks/bench_active.py
 
 # Regenerate environment.lock from requirements.in (needs uv: pip install uv).
 lock:
