@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # pip's notes about the machine's local indexes are noise; errors still fail the pipe.
 QUIET := 2>&1 | { grep -v "is ignored: it is neither a file nor a directory" || true; }
 
-.PHONY: env reproduce publish paper test lint unit nbval bench lock
+.PHONY: env browser reproduce publish paper test lint unit nbval bench lock
 
 env: $(STAMP)
 
@@ -42,7 +42,13 @@ nbval: $(STAMP)
 	MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-cell-timeout=1800 \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks
 
-test: lint unit nbval
+# The browser tests drive Debian's Chromium with Playwright (no browser download): install it when missing.
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+browser:
+	@command -v chromium >/dev/null || { echo "chromium is missing: installing Debian's chromium for the browser tests (apt-get)"; \
+		$(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium >/dev/null; }
+
+test: browser lint unit nbval
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_planning.py configs/default.yaml

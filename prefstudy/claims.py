@@ -104,3 +104,18 @@ def evaluate_claims(rows: pd.DataFrame, claims: list[Claim]) -> pd.DataFrame:
         out.append({"RQ": claim.rq, "claim": claim.statement, "comparison": f"{claim.left} {claim.relation} {claim.right}",
                     "our numbers": numbers, "verdict": result})
     return pd.DataFrame(out)
+
+
+def claims_markdown(claims: pd.DataFrame) -> str:
+    """The claims grouped by research question, whole: first the count of each verdict per RQ,
+    then per RQ one row per claim — its statement, the two cells compared with our estimates
+    and 95% intervals, and the verdict."""
+    verdicts = ["holds", "does not hold", "inconclusive", "not evaluated"]
+    counts = claims.groupby("RQ").verdict.value_counts().unstack(fill_value=0).reindex(columns=verdicts, fill_value=0)
+    lines = ["| RQ | " + " | ".join(verdicts) + " |", "|---|" + "---|" * len(verdicts)]
+    lines += [f"| {rq} | " + " | ".join(str(int(row[v])) for v in verdicts) + " |" for rq, row in counts.iterrows()]
+    for rq, part in claims.groupby("RQ", sort=True):
+        lines += ["", f"**{rq}**", "", "| claim | cells compared | our numbers | verdict |", "|---|---|---|---|"]
+        for c in part.to_dict("records"):
+            lines.append(f"| {c['claim']} | {c['comparison']} | {c['our numbers'] or '—'} | **{c['verdict']}** |")
+    return "\n".join(lines) + "\n"

@@ -55,10 +55,23 @@ def open_study(config: str, namespace: dict[str, Any] | None = None) -> StudyCon
     become part of the stage's identity (:meth:`prefstudy.stages.Stage.open`)."""
     os.chdir(PROJECT_ROOT)
     os.environ.setdefault("MPLBACKEND", "agg")
+    show_tables_whole()
     if namespace is not None:
         _EFFECTIVE.clear()
         _EFFECTIVE.update(check_parameters(list(namespace.get("In", [])), namespace))
     return load_config(config)
+
+
+def show_tables_whole() -> None:
+    """Every DataFrame a notebook shows is shown whole: no row or column cut to "…", no cell
+    text cut short (the notebooks' tables are at most a few hundred rows)."""
+    import pandas as pd
+
+    pd.set_option("display.max_rows", 1000)
+    pd.set_option("display.min_rows", 1000)
+    pd.set_option("display.max_columns", None)
+    pd.set_option("display.max_colwidth", None)
+    pd.set_option("display.width", None)
 
 
 def current_parameters() -> dict[str, Any] | None:
