@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .posterior import map_preference
 from .users import A, B, ChoiceModel, choices_from_uniforms, noise_free_choices
 
 STRATEGIES = ("random", "information_gain", "volume_removal", "disagreement")
@@ -96,11 +97,6 @@ def scores(strategy: str, posterior: np.ndarray, likelihood: np.ndarray, outcome
     raise ValueError(f"unknown strategy {strategy!r}; strategies: {', '.join(STRATEGIES)}")
 
 
-def _map(posterior: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    best = posterior >= posterior.max(axis=1, keepdims=True) * (1 - 1e-9)
-    return np.argmax(best * rng.random(posterior.shape), axis=1)
-
-
 def _normalise(log_post: np.ndarray) -> np.ndarray:
     post = np.exp(log_post - log_post.max(axis=1, keepdims=True))
     return post / post.sum(axis=1, keepdims=True)
@@ -154,7 +150,7 @@ def run_sessions(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strateg
             post = _normalise(np.where(np.isfinite(log_post), log_post, -1e300))
             asked[members, step] = pair
             answers[members, step] = answer
-            map_pref[members, step] = _map(post, rng)
+            map_pref[members, step] = map_preference(post, rng)
         final[members] = post
     return Sessions(true, episode, asked, answers, map_pref, final)
 

@@ -82,12 +82,22 @@ def load_npz(path: Path, mmap: bool = True) -> dict[str, np.ndarray]:
         raise ArtifactError(f"{path}: not a valid .npz archive ({type(error).__name__}: {error}); delete it and rerun its stage") from None
 
 
+_HASHES: dict[tuple[str, int, int, int], str] = {}
+
+
 def file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+    """SHA-256 of a file. Freshness checks hash every upstream file, often many times per
+    run (paper-scale datasets are gigabytes), so a digest is remembered for the same path,
+    inode, size and modification time (nanoseconds); any write changes the last two."""
+    st = os.stat(path)
+    key = (str(Path(path).resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    if key not in _HASHES:
+        digest = hashlib.sha256()
+        with open(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+        _HASHES[key] = digest.hexdigest()
+    return _HASHES[key]
 
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent

@@ -20,8 +20,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .dataset import calibration_examples
+from .errors import ConfigError
 from .targets import answer_codes, choice_codes
-from .users import ChoiceModel, beta_label, choices_from_uniforms
+from .users import CHOICE_MODELS, ChoiceModel, beta_label, choices_from_uniforms
 
 PAPER_PR = Path(__file__).parent / "reference" / "paper_pr_column.csv"
 KAPPA_GRID = np.geomspace(0.05, 50.0, 61)
@@ -139,10 +141,6 @@ def calibrate(config, pool_episode_index: np.ndarray, costs: np.ndarray, space, 
     Returns:
         ({choice model: :func:`fit_kappa` result}, the adopted :class:`ChoiceModel`).
     """
-    from .dataset import calibration_examples
-    from .errors import ConfigError
-    from .users import CHOICE_MODELS
-
     users = config.users
     target = paper_pr()
     betas = tuple(b for b in users.betas if ("TPR", beta_label(b)) in target)

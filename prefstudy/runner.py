@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .artifacts import PROJECT_ROOT, atomic_write_text, data_root
+from .artifacts import PROJECT_ROOT, atomic_write_text, data_root, figures_root
 from .config import load_config
 from .errors import PrefstudyError
 from .stages import STAGES, is_fresh, upstream_problem, variant_names
@@ -267,8 +267,8 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
             raise SystemExit(130) from None
     if publish_after:
         publish(runs_dir, stages)
-    figures = Path(os.environ.get("PREFSTUDY_FIGURES", PROJECT_ROOT / "figures"))
-    print(f"results: executed notebooks in {runs_dir}/, artifacts in {data_root() / config.name}/, figures in {figures / config.name}/")
+    print(f"results: executed notebooks in {runs_dir}/, artifacts in {data_root() / config.name}/, "
+          f"figures in {figures_root() / config.name}/")
 
 
 def main(argv: list[str] | None = None) -> int:

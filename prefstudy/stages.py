@@ -14,6 +14,7 @@ from .artifacts import (
     atomic_write_bytes,
     atomic_write_text,
     drawn_figures,
+    figures_root,
     manifest_is_fresh,
     manifest_problem,
     read_manifest,
@@ -259,7 +260,5 @@ class Stage:
         """Write the manifest (after every artifact is in place), with the figures this
         kernel drew for the config."""
         inputs = stage_inputs(self.config, self.spec, self.variant, self.parameters)
-        from .artifacts import figures_root
-
         mine = [f for f in drawn_figures() if f.resolve().is_relative_to((figures_root() / self.config.name).resolve())]
         return write_manifest(self.config.name, _stage_key(self.spec, self.variant), input_hash(inputs), inputs, files, summary, mine)
