@@ -8,6 +8,9 @@ Uses the default run's pool (data/default/02_trajectory_pool/trajectory_pool.jso
    trajectory of the batch once vs every query trajectory separately; prints both times,
    the ratio and the loss difference.
 2. Training examples per second at the default and the paper architecture (2 threads).
+3. The paper architecture at batch 1024 drawn as the dataset groups examples (64 sequences ×
+   16 preferences, every preference of the train split answering each sequence): the first
+   layer's trajectory block once per sequence (``forward_shared``) vs per example; the ratio.
 """
 
 import sys
@@ -64,6 +67,19 @@ def main() -> None:
         data = batch(rng, len(trajectories), size, config.dataset.queries)
         per_step, _ = step_time(model, model.forward, pool, data, 10)
         print(f"{name} architecture, batch {size}: {size / per_step:,.0f} training examples/s on 2 threads")
+    config = load_config("configs/paper.yaml")
+    torch.manual_seed(0)
+    model = build_model(config, HEADS, pool)
+    sequences = rng.integers(len(trajectories), size=(64, config.dataset.queries, 2))
+    queries = torch.as_tensor(np.repeat(sequences, 16, axis=0))
+    choices = torch.as_tensor(rng.integers(3, size=(1024, config.dataset.queries)))
+    targets = [torch.softmax(torch.as_tensor(rng.normal(size=(1024, k)), dtype=torch.float32), 1) for k in HEADS]
+    data = (queries, choices, targets)
+    current, current_loss = step_time(model, model.forward, pool, data, 5)
+    shared, shared_loss = step_time(model, model.forward_shared, pool, data, 5)
+    print(f"paper architecture, batch 1024 of 64 sequences x 16 preferences: per example {1024 / current:,.0f} examples/s, "
+          f"shared first layer {1024 / shared:,.0f} examples/s, ratio {current / shared:.1f}x, "
+          f"|loss difference| {abs(current_loss - shared_loss):.2e}")
 
 
 if __name__ == "__main__":

@@ -141,6 +141,33 @@ class PreferenceNet(nn.Module):
         encoded = self.encoder(pool, queries.reshape(-1)).reshape(*queries.shape, -1)
         return self._combine(encoded, choices)
 
+    def forward_shared(self, pool: PoolTensors, queries: torch.Tensor, choices: torch.Tensor) -> list[torch.Tensor]:
+        """The same logits, computing the first trunk layer's trajectory block once per distinct
+        query sequence of the batch (``concat`` only).
+
+        The first layer is linear in [trajectory vectors, choice embeddings] of the L slots, so
+        W x = W_traj · traj(S) + sum_l P_l[c_l]: the trajectory block depends on the sequence
+        alone, and P_l = W_choice,l · E is a (3, mlp) table per slot. Examples of one sequence
+        (every preference of the split answers it) then share the large block; the result
+        equals :meth:`forward` up to floating-point summation order (a test checks loss and
+        gradients to 1e-5). ``benchmarks/bench_training.py`` measures it; ``train_one`` does not
+        use it yet, because batches are drawn as independent examples, which rarely share a
+        sequence.
+        """
+        b, length = choices.shape
+        sequences, sequence_of = torch.unique(queries.reshape(b, -1), dim=0, return_inverse=True)
+        sequences = sequences.reshape(-1, length, 2)
+        unique, inverse = torch.unique(sequences, return_inverse=True)
+        encoded = self.encoder(pool, unique)[inverse].reshape(len(sequences), length, -1)  # (S, L, 4H)
+        first = self.trunk[0]
+        width = encoded.shape[2]
+        weight = first.weight.reshape(first.out_features, length, -1)  # (mlp, L, 4H + C)
+        trajectory_block = torch.einsum("slk,mlk->sm", encoded, weight[:, :, :width])  # (S, mlp)
+        table = torch.einsum("mlc,kc->lkm", weight[:, :, width:], self.choice.weight)  # (L, 3, mlp)
+        choice_block = table[torch.arange(length, device=choices.device)[None, :], choices].sum(dim=1)  # (B, mlp)
+        z = self.trunk[1:](trajectory_block[sequence_of] + choice_block + first.bias)
+        return [head(z) for head in self.heads]
+
 
 class SetPreferenceNet(PreferenceNet):
     """Order-invariant (``set``): one per-query network shared by the L slots, mean-pooled over

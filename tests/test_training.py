@@ -144,3 +144,23 @@ def test_training_is_deterministic_for_a_seed(tmp_path):
     assert a.history == b.history
     assert isinstance(build_model(config, HEADS, pool), PreferenceNet)
     assert dataclasses.asdict(config.training)["patience"] == 1000
+
+
+def test_shared_first_layer_equals_the_current_forward_in_loss_and_gradients():
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    torch.manual_seed(0)
+    model = build_model(tiny_config(), HEADS, pool)
+    rng = np.random.default_rng(0)
+    sequences = torch.as_tensor(rng.integers(4, size=(6, 2, 2)))
+    queries = sequences[torch.as_tensor(rng.integers(6, size=40))]  # examples share sequences, as in the dataset
+    choices = torch.as_tensor(rng.integers(3, size=(40, 2)))
+    targets = [torch.softmax(torch.randn(40, k), 1) for k in HEADS]
+    grads = []
+    for forward in (model.forward, model.forward_shared):
+        model.zero_grad()
+        loss = head_losses(forward(pool, queries, choices), targets).sum()
+        loss.backward()
+        grads.append((loss.item(), [p.grad.clone() for p in model.parameters()]))
+    assert grads[0][0] == pytest.approx(grads[1][0], abs=1e-5)
+    for a, b in zip(grads[0][1], grads[1][1]):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
