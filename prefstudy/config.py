@@ -132,7 +132,9 @@ class TrainingConfig:
     ``single`` (cross-entropy to V), ``distribution`` (KL to the noise-free PMF),
     ``noisy_distribution`` (KL to the PMF of the noisy sequences) or ``posterior`` (KL to the
     exact posterior's marginals, an option), and beta_train ``none``, ``10``, ``1``, ``0.5``
-    (any beta of ``users.betas``). Early stopping: ``patience`` successive evaluations without
+    (any beta of ``users.betas``). ``sampling``: batches of independent ``examples`` (the
+    paper's) or of whole query ``sequences`` (every example of each drawn sequence; see
+    :class:`prefstudy.train.BatchPlan`). Early stopping: ``patience`` successive evaluations without
     a better validation score, one evaluation every ``eval_every`` of an epoch on a random
     ``val_sample`` of the validation split; ``selection`` is that score and picks the grid
     point: ``loss`` (the paper's) or ``tpr`` (validation TPR with users at the model's
@@ -144,6 +146,7 @@ class TrainingConfig:
     architecture: str = field(default="concat", metadata=_range(choices=ARCHITECTURES))
     features: int = field(default=8, metadata=_range(1, 4096))
     selection: str = field(default="loss", metadata=_range(choices=("loss", "tpr")))
+    sampling: str = field(default="examples", metadata=_range(choices=("examples", "sequences")))
     embedding: int = field(default=16, metadata=_range(1, 4096))
     hidden: int = field(default=32, metadata=_range(1, 4096))
     choice_embedding: int = field(default=8, metadata=_range(1, 4096))

@@ -150,9 +150,8 @@ class PreferenceNet(nn.Module):
         alone, and P_l = W_choice,l · E is a (3, mlp) table per slot. Examples of one sequence
         (every preference of the split answers it) then share the large block; the result
         equals :meth:`forward` up to floating-point summation order (a test checks loss and
-        gradients to 1e-5). ``benchmarks/bench_training.py`` measures it; ``train_one`` does not
-        use it yet, because batches are drawn as independent examples, which rarely share a
-        sequence.
+        gradients to 1e-5). ``benchmarks/bench_training.py`` measures it; ``train_one`` uses it
+        with ``training.sampling: sequences``, whose batches are whole sequences.
         """
         b, length = choices.shape
         sequences, sequence_of = torch.unique(queries.reshape(b, -1), dim=0, return_inverse=True)

@@ -39,12 +39,15 @@ class Examples:
         queries: shape (M, L, 2) trajectory ids. choices: shape (M, L).
         targets: N arrays, array n of shape (M, |P^n|) (one-hot or a PMF).
         values: shape (M, N), the true sub-preference values (for selection by TPR).
+        sequence: shape (M,), each example's sequence; derived from ``queries``, so not part
+            of the fingerprint.
     """
 
     queries: np.ndarray
     choices: np.ndarray
     targets: list[np.ndarray]
     values: np.ndarray
+    sequence: np.ndarray | None = None  # shape (M,), each example's query sequence (for sampling by sequence)
 
     def __len__(self) -> int:
         return len(self.choices)
@@ -61,6 +64,43 @@ class Examples:
         c = torch.as_tensor(np.asarray(self.choices[index], dtype=np.int64), device=device)
         t = [torch.as_tensor(np.asarray(h[index], dtype=np.float32), device=device) for h in self.targets]
         return q, c, t
+
+
+class BatchPlan:
+    """Which examples make each training batch (``training.sampling``).
+
+    ``examples``: a permutation of the examples, cut into batches (independent draws).
+    ``sequences``: a permutation of the query sequences; each batch holds every example of
+    ``batch_size // group`` whole sequences (group: examples per sequence, all the split's
+    preferences answering it at beta_train). An epoch still visits every example once and the
+    expected gradient is the same, but the examples of a batch share their queries, so its
+    gradient varies more than one of independent draws — and the paper architecture's first
+    layer can be computed once per sequence (:meth:`PreferenceNet.forward_shared`).
+    """
+
+    def __init__(self, data: Examples, batch_size: int, sampling: str) -> None:
+        self.batch_size, self.sampling = batch_size, sampling
+        if sampling == "sequences":
+            if data.sequence is None:
+                raise ValueError("sampling by sequences needs each example's sequence")
+            order = np.argsort(np.asarray(data.sequence), kind="stable")
+            _, starts, counts = np.unique(np.asarray(data.sequence)[order], return_index=True, return_counts=True)
+            self.order, self.starts, self.counts = order, starts, counts
+            self.per_batch = max(1, batch_size // int(counts.max()))
+            self.units = len(starts)
+        else:
+            self.per_batch, self.units = batch_size, len(data)
+
+    @property
+    def steps_per_epoch(self) -> int:
+        return math.ceil(self.units / self.per_batch)
+
+    def batch(self, perm: np.ndarray, position: int) -> np.ndarray:
+        """The example ids of batch ``position`` of an epoch whose units are permuted by ``perm``."""
+        units = perm[position * self.per_batch : (position + 1) * self.per_batch]
+        if self.sampling != "sequences":
+            return units
+        return np.concatenate([self.order[self.starts[u] : self.starts[u] + self.counts[u]] for u in units])
 
 
 @dataclass(frozen=True)
@@ -175,7 +215,9 @@ def train_one(
                                    {"params": list(weights.parameters()), "weight_decay": 0.0}], lr=point.learning_rate)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 6, 0]))
     val_rng = np.random.default_rng(np.random.SeedSequence([seed, 6, 1]))
-    steps_per_epoch = math.ceil(len(train) / point.batch_size)
+    plan = BatchPlan(train, point.batch_size, t.sampling)
+    steps_per_epoch = plan.steps_per_epoch
+    forward = model.forward_shared if t.sampling == "sequences" and architecture == "concat" else model.forward
     eval_interval = max(1, round(t.eval_every * steps_per_epoch))
     max_steps = max(1, round(t.max_epochs * steps_per_epoch))
     sample = max(1, round(t.val_sample * len(val)))
@@ -199,11 +241,11 @@ def train_one(
     while not state["done"]:
         position = state["step"] % steps_per_epoch
         if position == 0 or state["perm"] is None:
-            state["perm"] = rng.permutation(len(train))
-        index = state["perm"][position * point.batch_size : (position + 1) * point.batch_size]
+            state["perm"] = rng.permutation(plan.units)
+        index = plan.batch(state["perm"], position)
         q, c, targets = train.batch(index, device)
         model.train()
-        loss = weights(head_losses(model(pool, q, c), targets))
+        loss = weights(head_losses(forward(pool, q, c), targets))
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()

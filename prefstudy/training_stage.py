@@ -58,7 +58,8 @@ def split_examples(dataset_folder: Path, targets_folder: Path, split_name: str, 
         post = exact_posterior(np.asarray(split.queries), np.asarray(split.example_sequence), choices, costs, spec.beta,
                                load_choice_model(dataset_folder))
         targets = marginals(post, space.value_indices, space.head_sizes)
-    return Examples(queries, choices, list(targets), space.value_indices[np.asarray(split.example_preference)])
+    return Examples(queries, choices, list(targets), space.value_indices[np.asarray(split.example_preference)],
+                    np.asarray(split.example_sequence))
 
 
 def run_grid(

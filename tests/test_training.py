@@ -164,3 +164,24 @@ def test_shared_first_layer_equals_the_current_forward_in_loss_and_gradients():
     assert grads[0][0] == pytest.approx(grads[1][0], abs=1e-5)
     for a, b in zip(grads[0][1], grads[1][1]):
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+
+
+def test_sampling_by_sequence_visits_every_example_once_in_whole_sequences(tmp_path):
+    from prefstudy.train import BatchPlan
+
+    data, _ = tiny_examples()
+    sequence = np.repeat(np.arange(8), 4)  # 8 sequences of 4 examples
+    data = Examples(data.queries, data.choices, data.targets, data.values, sequence)
+    plan = BatchPlan(data, 10, "sequences")  # 10 // 4 = 2 whole sequences per batch
+    assert plan.steps_per_epoch == 4
+    perm = np.random.default_rng(0).permutation(plan.units)
+    batches = [plan.batch(perm, i) for i in range(plan.steps_per_epoch)]
+    assert sorted(np.concatenate(batches).tolist()) == list(range(32))
+    assert all(len(set(sequence[b].tolist())) == 2 and len(b) == 8 for b in batches)
+    independent = BatchPlan(data, 10, "examples")
+    assert independent.steps_per_epoch == 4 and independent.batch(np.arange(32), 3).tolist() == [30, 31]
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    config = tiny_config(max_epochs=3.0, sampling="sequences")
+    a = train_one(config, GridPoint(10, 0.01), pool, data, data, HEADS, tmp_path / "a.pt", seed=2)
+    b = train_one(config, GridPoint(10, 0.01), pool, data, data, HEADS, tmp_path / "b.pt", seed=2)
+    assert a.history == b.history and np.isfinite(a.best_val_loss)
