@@ -123,7 +123,7 @@ def run_sessions(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strateg
     """
     n_pref = assumed.shape[1]
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7, STRATEGIES.index(strategy)]))
-    uniforms = rng.random((len(true), queries))  # the users' answer noise, the same for every strategy's rng draws
+    uniforms = rng.random((len(true), queries))  # the users' answer noise, drawn first from this strategy's stream
     log_lik = np.log(np.maximum(assumed, 1e-300))
     outcome_entropy = _entropy(assumed)
     asked = np.zeros((len(true), queries), np.int64)

@@ -112,6 +112,9 @@ class DatasetConfig:
 
 
 BETA_NAMES = ("none", "10", "1", "0.5")
+# training keys that schedule work but do not change what a model learns (not part of a stage's
+# or a checkpoint's identity)
+SCHEDULING_KEYS = ("models", "parallel")
 ARCHITECTURES = ("concat", "set", "compositional")
 SUPERVISIONS = ("single", "distribution", "noisy_distribution", "posterior")
 PAPER_MODELS = (

@@ -16,7 +16,6 @@ separately (:meth:`PreferenceNet.forward_naive`, kept for tests and the benchmar
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 
@@ -27,6 +26,7 @@ from torch.nn import functional as F
 from torch.nn.utils.rnn import pack_padded_sequence
 
 from .kitchen import ACTIONS, LOCATIONS, OBJECTS
+from .preferences import value_index_table
 from .trajectory import Trajectory
 
 MAX_ARGS = 2  # Habitat skills take at most two arguments besides the robot
@@ -184,12 +184,6 @@ class SetPreferenceNet(PreferenceNet):
         x = torch.cat([encoded.reshape(b, length, -1), self.choice(choices)], dim=2)  # (B, L, 4H + C)
         z = self.trunk(self.per_query(x).mean(dim=1))
         return [head(z) for head in self.heads]
-
-
-def value_index_table(head_sizes: tuple[int, ...]) -> np.ndarray:
-    """Shape (|P|, N): preference p's value of each sub-preference, in
-    :class:`~prefstudy.preferences.PreferenceSpace` order (itertools.product)."""
-    return np.array(list(itertools.product(*(range(k) for k in head_sizes))), dtype=np.int64).reshape(-1, len(head_sizes))
 
 
 def choice_log_likelihood(diff: torch.Tensor, choices: torch.Tensor, beta: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:

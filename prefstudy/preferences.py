@@ -11,6 +11,11 @@ import pandas as pd
 from .config import StudyConfig
 
 
+def value_index_table(head_sizes: tuple[int, ...]) -> np.ndarray:
+    """Shape (|P|, N), int64: preference p's value of each sub-preference (itertools.product order)."""
+    return np.array(list(itertools.product(*(range(k) for k in head_sizes))), dtype=np.int64).reshape(-1, len(head_sizes))
+
+
 @dataclass(frozen=True)
 class SubPreference:
     """One sub-preference: its name, the feature it weighs and its values' weights."""
@@ -33,8 +38,7 @@ class PreferenceSpace:
     @property
     def value_indices(self) -> np.ndarray:
         """Array of shape (|P|, N): the value index of each sub-preference."""
-        ranges = [range(len(s.values)) for s in self.sub_preferences]
-        return np.array(list(itertools.product(*ranges)), dtype=np.int8).reshape(-1, len(ranges))
+        return value_index_table(self.head_sizes).astype(np.int8)
 
     @property
     def weights(self) -> np.ndarray:

@@ -21,7 +21,7 @@ from .artifacts import (
     stage_dir,
     write_manifest,
 )
-from .config import StudyConfig
+from .config import SCHEDULING_KEYS, StudyConfig
 from .errors import ArtifactError
 
 
@@ -111,17 +111,14 @@ def upstream_hash(config: StudyConfig, spec: StageSpec) -> str | None:
     return found["None"] if not spec.variants else hashlib.sha256(json.dumps(found, sort_keys=True).encode()).hexdigest()
 
 
-# Keys that schedule work but do not change what a model learns: they are not part of a stage's identity.
-SCHEDULING_KEYS = {"training": ("models", "parallel")}
-
-
 def _identity_section(config: StudyConfig, name: str) -> Any:
     section = config.section(name)
-    for key in SCHEDULING_KEYS.get(name, ()):
+    for key in SCHEDULING_KEYS if name == "training" else ():
         section.pop(key, None)
     return section
 
 
+@functools.cache
 def notebook_parameters(spec: StageSpec) -> dict[str, Any]:
     """The defaults of the notebook's ``parameters`` cell (plain literals), by name."""
     import ast

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from .artifacts import atomic_write_bytes
-from .config import StudyConfig, TrainingConfig
+from .config import SCHEDULING_KEYS, StudyConfig, TrainingConfig
 from .errors import ArtifactError
 from .model import ARCHITECTURES, ModelConfig, PoolTensors, PreferenceNet, UncertaintyWeights, head_losses
 
@@ -79,7 +79,7 @@ class BatchPlan:
     """
 
     def __init__(self, data: Examples, batch_size: int, sampling: str) -> None:
-        self.batch_size, self.sampling = batch_size, sampling
+        self.sampling = sampling
         if sampling == "sequences":
             if data.sequence is None:
                 raise ValueError("sampling by sequences needs each example's sequence")
@@ -116,7 +116,7 @@ class GridPoint:
 @dataclass(frozen=True)
 class TrainResult:
     """What one training run gives: the selected state (best validation score), its
-    validation loss and TPR on the sample, the curves, and the loss weights of that state."""
+    validation loss on the sample, the curves, and the loss weights of that state."""
 
     point: GridPoint
     best_state: dict
@@ -135,8 +135,8 @@ def build_model(config: StudyConfig, head_sizes: tuple[int, ...], pool: PoolTens
 
 
 def validation_score(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str, selection: str) -> tuple[float, float]:
-    """(loss, TPR) on ``data[index]``, and which of them ``selection`` minimises: returns
-    ``(score, other)`` with score = loss, or -TPR for ``selection: tpr``."""
+    """``(score, loss)`` on ``data[index]``: the score to minimise is the loss, or -TPR for
+    ``selection: tpr``."""
     loss = mean_loss(model, pool, data, index, device)
     if selection == "loss":
         return loss, loss
@@ -224,8 +224,8 @@ def train_one(
     state = {"step": 0, "best_val": math.inf, "best_state": None, "best_weights": None, "best_loss": math.inf, "bad": 0,
              "history": [], "perm": None, "done": False, "running": 0.0}
     # a checkpoint resumes only the run that wrote it: same training config, grid point, seed and data
-    # scheduling keys (the other models, how many train at once, the grid's other points) do not change this run
-    identity = {k: v for k, v in dataclasses.asdict(t).items() if k not in ("models", "parallel", "batch_sizes", "learning_rates")}
+    # scheduling keys and the grid's other points (this one is ``point``) do not change this run
+    identity = {k: v for k, v in dataclasses.asdict(t).items() if k not in (*SCHEDULING_KEYS, "batch_sizes", "learning_rates")}
     key = json.dumps([identity, dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(),
                       list(head_sizes), architecture], sort_keys=True)
     saved = load_checkpoint(checkpoint) if checkpoint.exists() else None

@@ -11,10 +11,9 @@ from prefstudy.model import (
     SetPreferenceNet,
     choice_log_likelihood,
     pool_tensors,
-    value_index_table,
 )
 from prefstudy.posterior import exact_posterior, marginals
-from prefstudy.preferences import cost_matrix, preference_space
+from prefstudy.preferences import cost_matrix, preference_space, value_index_table
 from prefstudy.train import GridPoint, build_model, train_one
 from prefstudy.users import choice_probabilities, sample_choices
 
