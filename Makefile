@@ -7,16 +7,38 @@ STAMP := $(VENV)/.installed
 # pip's notes about the machine's local indexes are noise; errors still fail the pipe.
 QUIET := 2>&1 | { grep -v "is ignored: it is neither a file nor a directory" || true; }
 
-.PHONY: env browser reproduce publish paper test lint unit nbval bench lock
+.PHONY: FORCE env browser reproduce publish paper test lint unit nbval bench lock
 
 env: $(STAMP)
 
-# (Re)create the environment when it is missing or environment.lock / pyproject.toml changed.
-$(STAMP): environment.lock pyproject.toml
+# Which build of the locked torch version: `local` (default) takes torch==2.13.0+cpu as the lock
+# pins it, from a wheel folder named by the lock's --find-links (this machine's /opt/wheels) or
+# from pip's configured index; `cpu` takes the same CPU build from PyTorch's CPU index; `cuda`
+# takes the same version's CUDA build from PyTorch's index for $(CUDA). Everything else comes
+# from the lock in every case. The stamp records the build, so switching reinstalls.
+TORCH ?= local
+CUDA ?= cu130
+TORCH_INDEX_cpu := https://download.pytorch.org/whl/cpu
+TORCH_INDEX_cuda := https://download.pytorch.org/whl/$(CUDA)
+TORCH_VERSION := $(shell sed -n 's/^torch==\([0-9.]*\).*/\1/p' environment.lock)
+BUILD := $(VENV)/.torch-build
+
+# (Re)create the environment when it is missing, environment.lock / pyproject.toml changed, or TORCH changed.
+$(STAMP): environment.lock pyproject.toml $(if $(filter-out $(shell cat $(BUILD) 2>/dev/null),$(TORCH)),FORCE)
+	@case "$(TORCH)" in local|cpu|cuda) ;; *) echo "make env: TORCH=$(TORCH) is not a build; use TORCH=local, cpu or cuda"; exit 2;; esac
 	@test -x $(PY) || python3 -m venv $(VENV)
+ifeq ($(TORCH),local)
 	$(PY) -m pip install -q -r environment.lock $(QUIET)
+else
+	grep -v '^torch==' environment.lock > $(VENV)/lock-without-torch.txt
+	$(PY) -m pip install -q torch==$(TORCH_VERSION)$(if $(filter cpu,$(TORCH)),+cpu) --index-url $(TORCH_INDEX_$(TORCH)) $(QUIET)
+	$(PY) -m pip install -q -r $(VENV)/lock-without-torch.txt $(QUIET)
+endif
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e . $(QUIET)
+	@echo $(TORCH) > $(BUILD)
 	@touch $(STAMP)
+
+FORCE:
 
 # The other split (split: pairs) and the robustness study first: notebook 06 of the default run reads them.
 reproduce: $(STAMP)

@@ -1,6 +1,8 @@
 """The chain runner: executes the numbered notebooks with papermill.
 
 ``python -m prefstudy run --config configs/X.yaml [--from 03] [--to 05] [--force] [--publish]``
+``python -m prefstudy sweep --config configs/X.yaml [--address HEAD:6379] [same options]``: the
+same chain, with notebook 05's training runs as Ray tasks (``prefstudy.sweep``).
 
 Executed copies go to ``runs/<config>/`` (at the project root); a stage whose artifacts are
 fresh is skipped, so an interrupted run resumes at the first missing or stale stage.
@@ -16,6 +18,7 @@ from __future__ import annotations
 import argparse
 import copy
 import fcntl
+import functools
 import json
 import os
 import signal
@@ -182,12 +185,12 @@ def _descendants(pid: int) -> list:
         return []
 
 
-def stop_children(children: list[Child]) -> None:
-    """Interrupt every process of the children (kernels and planners included: the kernels
-    run their cleanup on KeyboardInterrupt), then kill whatever is left after a grace period."""
+def stop_trees(pids: list[int]) -> None:
+    """Interrupt every process of these trees (kernels and planners included: the kernels run
+    their cleanup on KeyboardInterrupt), then kill whatever is left after a grace period."""
     import psutil
 
-    processes = [p for c in children for p in _descendants(c.process.pid)]
+    processes = [p for pid in pids for p in _descendants(pid)]
     for p in processes:
         try:
             p.send_signal(signal.SIGINT)
@@ -200,12 +203,17 @@ def stop_children(children: list[Child]) -> None:
         except psutil.NoSuchProcess:
             pass
     psutil.wait_procs(alive, timeout=2)
+
+
+def stop_children(children: list[Child]) -> None:
+    stop_trees([c.process.pid for c in children])
     for c in children:
         c.process.wait()
 
 
-def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int, done: list[str]) -> None:
-    """Run the stale variants of one stage, ``training.parallel`` at a time for models."""
+def stale_variants(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int) -> list[tuple]:
+    """(label, variant, ``execute`` arguments) of each variant of a stage to run, after
+    checking that its upstream is intact; fresh ones are reported as skipped."""
     todo = []
     for variant in variant_names(config, spec):
         label = spec.name if variant is None else f"{spec.name} {variant}"
@@ -218,6 +226,16 @@ def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cel
     problem = upstream_problem(config, spec) if todo else None
     if problem is not None:
         raise PrefstudyError(problem)
+    return todo
+
+
+def missing_artifacts(config, spec) -> str:
+    return f"{spec.notebook}: finished without recording its artifacts ({data_root() / config.name / spec.id}/manifest.json)"
+
+
+def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int, done: list[str]) -> None:
+    """Run the stale variants of one stage, ``training.parallel`` at a time for models."""
+    todo = stale_variants(config, spec, config_path, runs_dir, force, cell_timeout_s)
     workers = config.training.parallel if spec.variants else 1
     running: list[Child] = []
     failed: list[str] = []
@@ -234,8 +252,7 @@ def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cel
                     done.append(child.label)
                     print(f"[{spec.number}] {child.label}: done in {time.perf_counter() - child.started:.1f} s", flush=True)
                 elif child.process.returncode == 0:
-                    failed.append(f"{spec.notebook}: finished without recording its artifacts "
-                                  f"({data_root() / config.name / spec.id}/manifest.json)")
+                    failed.append(missing_artifacts(config, spec))
                 else:
                     failed.append(child.error())
             if failed and not running:
@@ -249,7 +266,9 @@ def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cel
 
 
 def run_chain(config_path: Path, start: str | None, stop: str | None, force: bool, publish_after: bool,
-              runs_root: Path, cell_timeout_s: int) -> None:
+              runs_root: Path, cell_timeout_s: int, run_models=None) -> None:
+    """Run a range of the chain; ``run_models`` (same signature as ``_run_stage``) runs the
+    stage with one notebook per model instead (the Ray sweep)."""
     config = load_config(config_path)
     stages = _select(start, stop)
     runs_dir = runs_root / config.name
@@ -260,7 +279,8 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
     with RunLock(config.name, config_path):
         try:
             for spec in stages:
-                _run_stage(config, spec, Path(config_path), runs_dir, force, cell_timeout_s, done)
+                runner = run_models if spec.variants and run_models is not None else _run_stage
+                runner(config, spec, Path(config_path), runs_dir, force, cell_timeout_s, done)
         except KeyboardInterrupt:
             print(f"interrupted: {len(done)} notebook(s) finished this run ({', '.join(done) or 'none'}); "
                   f"resume with: python -m prefstudy run --config {config_path}", file=sys.stderr, flush=True)
@@ -275,13 +295,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m prefstudy")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="execute the notebook chain with papermill")
-    run.add_argument("--config", required=True, type=Path)
-    run.add_argument("--from", dest="start")
-    run.add_argument("--to", dest="stop")
-    run.add_argument("--force", action="store_true", help="rerun stages even when their artifacts are fresh")
-    run.add_argument("--publish", action="store_true", help="copy the executed notebooks back to notebooks/")
-    run.add_argument("--runs-dir", type=Path, default=RUNS_ROOT, help="where executed notebooks go (default: runs/ at the project root)")
-    run.add_argument("--cell-timeout", type=int, default=1800, help="seconds a notebook cell may run")
+    sweep = sub.add_parser("sweep", help="the same, with the training runs as tasks of Ray (embedded, or a cluster)")
+    for parser_ in (run, sweep):
+        parser_.add_argument("--config", required=True, type=Path)
+        parser_.add_argument("--from", dest="start")
+        parser_.add_argument("--to", dest="stop")
+        parser_.add_argument("--force", action="store_true", help="rerun stages even when their artifacts are fresh")
+        parser_.add_argument("--publish", action="store_true", help="copy the executed notebooks back to notebooks/")
+        parser_.add_argument("--runs-dir", type=Path, default=RUNS_ROOT,
+                             help="where executed notebooks go (default: runs/ at the project root)")
+        parser_.add_argument("--cell-timeout", type=int, default=1800, help="seconds a notebook cell may run")
+    sweep.add_argument("--address", help="join this Ray cluster (e.g. HEAD:6379) instead of starting Ray on this machine")
     execute = sub.add_parser("execute", help="(internal) execute one notebook; the runner's child process")
     execute.add_argument("notebook", type=Path)
     execute.add_argument("output", type=Path)
@@ -293,7 +317,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "execute":
             execute_stage(args.notebook, args.output, args.config, args.timeout, None if args.model is None else {"model": args.model})
         else:
-            run_chain(args.config, args.start, args.stop, args.force, args.publish, args.runs_dir, args.cell_timeout)
+            run_models = None
+            if args.command == "sweep":
+                from .sweep import ray_stage
+
+                run_models = functools.partial(ray_stage, address=args.address)
+            run_chain(args.config, args.start, args.stop, args.force, args.publish, args.runs_dir, args.cell_timeout, run_models)
     except PrefstudyError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

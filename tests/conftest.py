@@ -1,4 +1,5 @@
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -46,11 +47,17 @@ def tiny_config(write_config):
     return load_config(write_config(TINY, "tiny"))
 
 
-def run_chain(tmp, *extra, config="configs/smoke.yaml", cwd=None, **popen):
-    """``python -m prefstudy run`` with artifacts, figures and executed notebooks under tmp."""
+def chain_command(tmp, *extra, config="configs/smoke.yaml", command="run") -> tuple[list[str], dict]:
+    """``python -m prefstudy run`` (or ``sweep``) with artifacts, figures and executed notebooks
+    under tmp: the command line and its environment."""
     env = {**os.environ, "PREFSTUDY_DATA": str(tmp / "data"), "PREFSTUDY_FIGURES": str(tmp / "figures"), "MPLBACKEND": "agg"}
+    return [sys.executable, "-m", "prefstudy", command, "--config", str(config), "--runs-dir", str(tmp / "runs"), *extra], env
+
+
+def run_chain(tmp, *extra, config="configs/smoke.yaml", cwd=None, command="run", **popen):
+    args, env = chain_command(tmp, *extra, config=config, command=command)
     return subprocess.run(
-        [sys.executable, "-m", "prefstudy", "run", "--config", str(config), "--runs-dir", str(tmp / "runs"), *extra],
+        args,
         cwd=cwd or ROOT, env=env, capture_output=True, text=True, timeout=1500, **popen,
     )
 
@@ -62,3 +69,14 @@ def smoke_chain(tmp_path_factory):
     first = run_chain(tmp)
     assert first.returncode == 0, first.stderr[-3000:]
     return tmp, first
+
+
+@pytest.fixture
+def chain(smoke_chain, tmp_path, monkeypatch):
+    """A private copy of the smoke chain's data, figures and executed notebooks."""
+    source, _ = smoke_chain
+    for part in ("data", "figures", "runs"):
+        shutil.copytree(source / part, tmp_path / part, symlinks=True)
+    monkeypatch.setenv("PREFSTUDY_DATA", str(tmp_path / "data"))
+    monkeypatch.setenv("PREFSTUDY_FIGURES", str(tmp_path / "figures"))
+    return tmp_path

@@ -26,17 +26,6 @@ from tests.conftest import ROOT, run_chain
 SMOKE = ROOT / "configs/smoke.yaml"
 
 
-@pytest.fixture
-def chain(smoke_chain, tmp_path, monkeypatch):
-    """A private copy of the smoke chain's data, figures and executed notebooks."""
-    source, _ = smoke_chain
-    for part in ("data", "figures", "runs"):
-        shutil.copytree(source / part, tmp_path / part, symlinks=True)
-    monkeypatch.setenv("PREFSTUDY_DATA", str(tmp_path / "data"))
-    monkeypatch.setenv("PREFSTUDY_FIGURES", str(tmp_path / "figures"))
-    return tmp_path
-
-
 def one_line(result) -> str:
     lines = [line for line in result.stderr.splitlines() if line.startswith("error:") or line.startswith("interrupted:")]
     assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr[-2000:]

@@ -1,0 +1,89 @@
+"""``python -m prefstudy sweep``: the training runs as tasks of an embedded Ray (issue 11).
+
+Each case copies the session's smoke chain, removes trained models, and trains them again
+through Ray; the runner's bytes are the reference.
+"""
+
+import shutil
+import signal
+import subprocess
+import time
+
+import psutil
+
+from tests.conftest import ROOT, chain_command, run_chain
+
+SMOKE = ROOT / "configs/smoke.yaml"
+MODELS = "05_train_model"
+
+
+def two_model_config(tmp_path, models=("distribution_none", "compositional_single_1")):
+    """The smoke config with fewer models (a scheduling key: the same data folder and identities)."""
+    folder = tmp_path / "two"
+    folder.mkdir()
+    text = SMOKE.read_text()
+    start = text.index("  models:")
+    path = folder / "smoke.yaml"
+    path.write_text(text[:start] + f"  models: [{', '.join(models)}]\n")
+    return path
+
+
+def test_sweep_trains_on_ray_and_its_tables_equal_the_runners(chain, smoke_chain):
+    source, _ = smoke_chain
+    for stage in (MODELS, "06_results_table", "07_active_queries"):
+        shutil.rmtree(chain / "data/smoke" / stage)
+    result = run_chain(chain, "--from", "05", command="sweep")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "13 training task(s) on embedded Ray, 2 CPUs; 0 of 13 up to date" in result.stdout
+    assert "(13/13 tasks done)" in result.stdout
+    for evaluation in sorted((source / "data/smoke" / MODELS).glob("*/evaluation.csv")):
+        model = evaluation.parent.name
+        assert (chain / "data/smoke" / MODELS / model / "evaluation.csv").read_bytes() == evaluation.read_bytes(), model
+    for table in ("table1.csv", "table1_extension.csv"):
+        assert (chain / "data/smoke/06_results_table" / table).read_bytes() == (source / "data/smoke/06_results_table" / table).read_bytes()
+    again = run_chain(chain, "--from", "05", command="sweep")
+    assert again.returncode == 0 and "sweep:" not in again.stdout  # nothing stale: Ray is not even started
+
+
+def test_a_killed_sweep_resumes_to_the_same_numbers(chain, smoke_chain, tmp_path):
+    source, _ = smoke_chain
+    config = two_model_config(tmp_path)
+    folders = [chain / "data/smoke" / MODELS / m for m in ("distribution_none", "compositional_single_1")]
+    for folder in folders:
+        shutil.rmtree(folder)
+    args, env = chain_command(chain, "--to", "05", config=config, command="sweep")
+    sweep = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 180
+    while time.time() < deadline and not any(f.glob("checkpoint_*.pt") for f in folders if f.is_dir()):
+        time.sleep(0.1)
+    family = psutil.Process(sweep.pid).children(recursive=True)
+    started = time.time()
+    sweep.send_signal(signal.SIGINT)
+    _, stderr = sweep.communicate(timeout=60)
+    assert sweep.returncode == 130 and time.time() - started < 30, stderr[-2000:]
+    assert "interrupted:" in stderr and "Traceback" not in stderr
+    assert not all((f / "manifest.json").exists() for f in folders), "the sweep finished before it was killed"
+    time.sleep(1)
+    executing = [p for p in psutil.process_iter(["cmdline"]) if str(config) in " ".join(p.info["cmdline"] or [])]
+    assert not [p for p in family + executing if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    resumed = run_chain(chain, "--to", "05", config=config, command="sweep")
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    for folder in folders:
+        want = source / "data/smoke" / MODELS / folder.name / "evaluation.csv"
+        assert (folder / "evaluation.csv").read_bytes() == want.read_bytes(), folder.name
+
+
+def test_a_failing_task_is_named_and_the_others_finish(chain, tmp_path):
+    config = two_model_config(tmp_path)
+    broken, other = (chain / "data/smoke" / MODELS / m for m in ("distribution_none", "compositional_single_1"))
+    (broken / "manifest.json").unlink()
+    for checkpoint in broken.glob("checkpoint_*.pt"):
+        checkpoint.write_bytes(b"not a checkpoint")
+    (other / "manifest.json").unlink()
+    result = run_chain(chain, "--from", "05", "--to", "05", config=config, command="sweep")
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert result.returncode == 2 and len(errors) == 1 and "Traceback" not in result.stderr, result.stderr[-2000:]
+    assert errors[0].startswith("error: 1 of 2 training task(s) failed: distribution_none: ")
+    assert "checkpoint is damaged" in errors[0]
+    assert "train_model distribution_none: FAILED" in result.stdout
+    assert (other / "manifest.json").exists()  # the other task finished
