@@ -66,8 +66,37 @@ def atomic_save_npz(path: Path, **arrays: np.ndarray) -> None:
     _atomic_write(path, buffer.getvalue())
 
 
+def _memory_map_npz(path: Path) -> dict[str, np.ndarray]:
+    """Each array of an uncompressed ``.npz`` as a read-only ``np.memmap`` into the file
+    (``np.load``'s ``mmap_mode`` maps ``.npy`` files only and reads ``.npz`` members whole)."""
+    arrays = {}
+    with zipfile.ZipFile(path) as archive, open(path, "rb") as handle:
+        for info in archive.infolist():
+            if info.compress_type != zipfile.ZIP_STORED or not info.filename.endswith(".npy"):
+                raise ValueError(f"member {info.filename} is compressed")
+            handle.seek(info.header_offset)
+            local = handle.read(30)  # the local file header: its name and extra field lengths at 26 and 28
+            start = info.header_offset + 30 + int.from_bytes(local[26:28], "little") + int.from_bytes(local[28:30], "little")
+            handle.seek(start)
+            version = np.lib.format.read_magic(handle)
+            read_header = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+            if version not in read_header:
+                raise ValueError(f"member {info.filename} has .npy format version {version}")
+            shape, fortran, dtype = read_header[version](handle)
+            if dtype.hasobject:
+                raise ValueError(f"member {info.filename} holds Python objects")
+            name = info.filename[: -len(".npy")]
+            if int(np.prod(shape)) == 0:
+                arrays[name] = np.empty(shape, dtype=dtype, order="F" if fortran else "C")
+            else:
+                arrays[name] = np.memmap(path, dtype=dtype, mode="r", offset=handle.tell(), shape=shape,
+                                         order="F" if fortran else "C")
+    return arrays
+
+
 def load_npz(path: Path, mmap: bool = True) -> dict[str, np.ndarray]:
-    """Load an ``.npz`` written by :func:`atomic_save_npz`; arrays are memory-mapped.
+    """Load an ``.npz`` written by :func:`atomic_save_npz`; arrays are memory-mapped (read-only,
+    shared by every process that maps the file) unless ``mmap`` is False.
 
     Raises:
         ArtifactError: when the file is missing or not a valid archive.
@@ -76,7 +105,9 @@ def load_npz(path: Path, mmap: bool = True) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise ArtifactError(f"{path}: artifact missing; run the stage that writes it (python -m prefstudy run --config ...)")
     try:
-        with np.load(path, mmap_mode="r" if mmap else None) as archive:
+        if mmap:
+            return _memory_map_npz(path)
+        with np.load(path) as archive:
             return {key: archive[key] for key in archive.files}
     except (ValueError, OSError, EOFError, zipfile.BadZipFile) as error:
         raise ArtifactError(f"{path}: not a valid .npz archive ({type(error).__name__}: {error}); delete it and rerun its stage") from None

@@ -283,7 +283,7 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
                 runner(config, spec, Path(config_path), runs_dir, force, cell_timeout_s, done)
         except KeyboardInterrupt:
             print(f"interrupted: {len(done)} notebook(s) finished this run ({', '.join(done) or 'none'}); "
-                  f"resume with: python -m prefstudy run --config {config_path}", file=sys.stderr, flush=True)
+                  f"resume with: python -m prefstudy {'run' if run_models is None else 'sweep'} --config {config_path}", file=sys.stderr, flush=True)
             raise SystemExit(130) from None
     if publish_after:
         publish(runs_dir, stages)

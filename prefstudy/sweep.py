@@ -21,6 +21,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -45,15 +46,19 @@ def execute_task(args: list[str], env: dict[str, str], root: str) -> tuple[int, 
         if not Path(path).is_dir():
             return 2, f"node {host}: {path} does not exist there; each node needs the project and the data at the same path", 0.0
     started = time.perf_counter()
+    log = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe: a chatty notebook cannot block on it
     process = subprocess.Popen([sys.executable, "-m", "prefstudy", "execute", *args], cwd=root, env={**os.environ, **env},
-                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                               stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
     try:
-        _, stderr = process.communicate()
+        # ray.cancel interrupts this thread between bytecodes, not inside a blocking wait: poll
+        while process.poll() is None:
+            time.sleep(0.2)
     except KeyboardInterrupt:  # ray.cancel: stop the notebook and its kernel before giving up the worker
         stop_trees([process.pid])
         process.wait()
         raise
-    errors = [line[len("error: "):].strip() for line in stderr.splitlines() if line.startswith("error: ")]
+    log.seek(0)
+    errors = [line[len("error: "):].strip() for line in log if line.startswith("error: ")]
     error = "" if process.returncode == 0 else (errors[-1] if errors else f"exited with status {process.returncode}")
     return process.returncode, error, time.perf_counter() - started
 
@@ -116,7 +121,10 @@ def ray_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell
     failed: list[str] = []
     try:
         while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
+            # with a timeout, so that Ctrl-C is seen while tasks run (a blocking wait defers it)
+            ready, pending = ray.wait(pending, num_returns=1, timeout=0.5)
+            if not ready:
+                continue
             label, variant = labels[ready[0]]
             status, error, seconds = ray.get(ready[0])
             finished += 1

@@ -106,5 +106,13 @@ def evaluate_trained(config: StudyConfig, spec: ModelSpec, result: TrainResult, 
     return pd.DataFrame(rows)
 
 
+def peak_rss_mib() -> float:
+    """This process's peak resident memory in MiB (Linux: ru_maxrss is in KiB). Pages of the
+    memory-mapped dataset that training touched count, though every process shares them."""
+    import resource
+
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+
+
 def history_frame(result: TrainResult) -> pd.DataFrame:
     return pd.DataFrame(result.history)

@@ -6,7 +6,6 @@ exit code, the one-line message, and that no wrong artifact is left fresh.
 """
 
 import json
-import shutil
 import signal
 import subprocess
 import sys

@@ -45,32 +45,38 @@ def test_sweep_trains_on_ray_and_its_tables_equal_the_runners(chain, smoke_chain
     assert again.returncode == 0 and "sweep:" not in again.stdout  # nothing stale: Ray is not even started
 
 
-def test_a_killed_sweep_resumes_to_the_same_numbers(chain, smoke_chain, tmp_path):
-    source, _ = smoke_chain
-    config = two_model_config(tmp_path)
-    folders = [chain / "data/smoke" / MODELS / m for m in ("distribution_none", "compositional_single_1")]
-    for folder in folders:
-        shutil.rmtree(folder)
+def test_a_killed_sweep_resumes_to_the_same_numbers(chain, tmp_path):
+    # a longer-training copy of the smoke config, on the smoke chain's stages 01-04
+    config = tmp_path / "smoke_long.yaml"
+    config.write_text(SMOKE.read_text().replace("max_epochs: 2", "max_epochs: 60\n  patience: 100000").split("  models:")[0]
+                      + "  models: [distribution_none]\n")
+    (chain / "runs/smoke_long").mkdir()
+    for stage in sorted((chain / "data/smoke").glob("0[1-4]_*")):
+        shutil.copytree(stage, chain / "data/smoke_long" / stage.name)
+        shutil.copy(chain / "runs/smoke" / f"{stage.name}.ipynb", chain / "runs/smoke_long" / f"{stage.name}.ipynb")
+    reference = run_chain(chain, "--to", "05", config=config)
+    assert reference.returncode == 0 and "[04] targets_and_baselines: up to date" in reference.stdout, reference.stderr[-2000:]
+    folder = chain / "data/smoke_long" / MODELS / "distribution_none"
+    want = (folder / "evaluation.csv").read_bytes()
+    shutil.rmtree(folder)
     args, env = chain_command(chain, "--to", "05", config=config, command="sweep")
     sweep = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 180
-    while time.time() < deadline and not any(f.glob("checkpoint_*.pt") for f in folders if f.is_dir()):
+    while time.time() < deadline and not list(folder.glob("checkpoint_*.pt")):
         time.sleep(0.1)
     family = psutil.Process(sweep.pid).children(recursive=True)
     started = time.time()
     sweep.send_signal(signal.SIGINT)
     _, stderr = sweep.communicate(timeout=60)
     assert sweep.returncode == 130 and time.time() - started < 30, stderr[-2000:]
-    assert "interrupted:" in stderr and "Traceback" not in stderr
-    assert not all((f / "manifest.json").exists() for f in folders), "the sweep finished before it was killed"
+    assert "resume with: python -m prefstudy sweep --config" in stderr and "Traceback" not in stderr
+    assert list(folder.glob("checkpoint_*.pt")) and not (folder / "manifest.json").exists(), "not killed mid-training"
     time.sleep(1)
     executing = [p for p in psutil.process_iter(["cmdline"]) if str(config) in " ".join(p.info["cmdline"] or [])]
     assert not [p for p in family + executing if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
     resumed = run_chain(chain, "--to", "05", config=config, command="sweep")
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    for folder in folders:
-        want = source / "data/smoke" / MODELS / folder.name / "evaluation.csv"
-        assert (folder / "evaluation.csv").read_bytes() == want.read_bytes(), folder.name
+    assert resumed.returncode == 0 and "(1/1 tasks done)" in resumed.stdout, resumed.stderr[-2000:]
+    assert (folder / "evaluation.csv").read_bytes() == want
 
 
 def test_a_failing_task_is_named_and_the_others_finish(chain, tmp_path):

@@ -10,7 +10,7 @@ from prefstudy.dataset import (
     load_split,
     split_preferences,
 )
-from prefstudy.errors import ConfigError
+from prefstudy.errors import ArtifactError, ConfigError
 from prefstudy.features import trajectory_features
 from prefstudy.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode
 from prefstudy.preferences import cost_matrix, preference_space
@@ -150,3 +150,18 @@ def test_consistent_sets_count_identical_answers():
 def test_bad_user_and_dataset_config(write_config, text, message):
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
         load_config(write_config(text))
+
+
+def test_splits_are_memory_mapped_not_copied(tmp_path):
+    from prefstudy.artifacts import atomic_save_npz, load_npz
+
+    arrays = {"a": np.arange(24, dtype=np.int16).reshape(4, 6), "f": np.asfortranarray(np.ones((3, 2))),
+              "empty": np.zeros((0, 3), dtype=np.float32)}
+    atomic_save_npz(tmp_path / "x.npz", **arrays)
+    loaded = load_npz(tmp_path / "x.npz")
+    for name, array in arrays.items():
+        assert np.array_equal(loaded[name], array) and loaded[name].dtype == array.dtype
+    assert isinstance(loaded["a"], np.memmap) and not loaded["a"].flags.writeable
+    np.savez_compressed(tmp_path / "z.npz", a=arrays["a"])
+    with pytest.raises(ArtifactError, match="z.npz: not a valid .npz archive .*compressed"):
+        load_npz(tmp_path / "z.npz")
