@@ -154,3 +154,14 @@ def best_paper_model(config: StudyConfig) -> str | None:
     paper = {m for _, _, m in TABLE1_COLUMNS[:11]}
     tpr = rows[(rows.metric == "TPR") & rows.model.isin(paper)].groupby("model").estimate.mean()
     return None if tpr.empty else str(tpr.idxmax())
+
+
+def companion_problem(study: StudyConfig, other: StudyConfig, other_path: str, role: str) -> str | None:
+    """Why a companion run (the other split, the robustness study) cannot be shown beside
+    ``study``: it has not been run, or it is at another scale. None when it can."""
+    if read_manifest(other.name, "04_targets_and_baselines") is None:
+        return f"{role} has not been run: python -m prefstudy run --config {other_path} --to 05"
+    if other.dataset.examples != study.dataset.examples:
+        return (f"{role} ({other_path}) has M = {other.dataset.examples:,} examples and this study "
+                f"M = {study.dataset.examples:,}: not compared")
+    return None
