@@ -298,22 +298,18 @@ def learned_curves(config, runs: dict, pool: QueryPool, trajectories: tuple, spa
         A DataFrame: model, strategy, beta, queries, TPR; empty when no model is trained.
     """
     import pandas as pd
-    import torch
 
     from .model import pool_tensors
-    from .train import build_model, predict
-    from .training_stage import ModelSpec
+    from .train import predict
+    from .training_stage import ModelSpec, load_trained
 
     rows = []
     tensors = pool_tensors(trajectories, config.training.with_state)
     for name in models:
-        path = models_folder / name / "best_model.pt"
-        if not path.is_file():
+        model = load_trained(config, space, tensors, models_folder, name)
+        if model is None:
             continue
         spec = ModelSpec.parse(name, config.training.architecture)
-        model = build_model(config, space.head_sizes, tensors, spec.architecture)
-        model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
-        model.eval()
         for (strategy, beta, assumed), sessions in runs.items():
             if strategy not in strategies or beta != assumed:
                 continue

@@ -14,6 +14,7 @@ Planner costs are integers: ``cost_scale`` units per metre (navigation is rounde
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from .config import PlannerConfig, StudyConfig
@@ -38,17 +39,25 @@ class PlanningTask:
     preference: int
     domain: str
     problem: str
+    tag: str = ""  # names a task that is neither a preference nor the base task (an expected-cost task)
 
     @property
     def label(self) -> str:
+        if self.tag:
+            return f"{self.episode.name}/{self.tag}"
         return f"{self.episode.name}/{'base' if self.preference < 0 else f'p{self.preference:02d}'}"
 
 
 def soft_goals(episode: Episode, space: PreferenceSpace, preference: int, planner: PlannerConfig) -> tuple[SoftGoal, ...]:
     """The soft goals that stand for ``preference`` in ``episode``."""
-    units = planner.preference_weight * planner.cost_scale
+    return weighted_soft_goals(episode, space, space.weights[preference], planner.preference_weight * planner.cost_scale)
+
+
+def weighted_soft_goals(episode: Episode, space: PreferenceSpace, weights, units: float) -> tuple[SoftGoal, ...]:
+    """The soft goals of a weight vector of shape (N,) (a preference's, or a mix of them),
+    ``units`` planner cost units per unit of preference cost, rounded to integers."""
     goals = []
-    for n, (sub, weight) in enumerate(zip(space.sub_preferences, space.weights[preference])):
+    for n, (sub, weight) in enumerate(zip(space.sub_preferences, weights)):
         _, indicators = feature_indicators(sub.feature, episode)
         for ind in indicators:
             c = float(weight) * ind.coefficient
@@ -82,6 +91,31 @@ def planning_task(episode: Episode, space: PreferenceSpace, preference: int, pla
         domain_pddl(step, goals),
         problem_pddl(episode, planner.cost_scale, goals),
     )
+
+
+def expected_cost_task(episode: Episode, space: PreferenceSpace, counts, planner: PlannerConfig, tag: str) -> PlanningTask:
+    """The task whose plans minimise the posterior-expected cost, in exact integers.
+
+    ``counts`` (shape (|P|,), integers summing to K) is a posterior rounded to multiples of
+    1/K. The objective K * (path + W * sum_p counts_p / K * cost_p) = K * path + W * sum_p
+    counts_p * cost_p has integer costs wherever the one-preference compile has them (each
+    preference's soft-goal weights are integers), so the rounding to 1/K is the only
+    approximation. Every cost is then divided by gcd(K, soft-goal weights): a one-hot
+    posterior gives exactly :func:`planning_task`'s problem (the same text, hence the same
+    cached plan).
+    """
+    import math
+
+    import numpy as np
+
+    counts = np.asarray(counts, dtype=np.int64)
+    units = planner.preference_weight * planner.cost_scale
+    goals = weighted_soft_goals(episode, space, counts @ space.weights, units)
+    multiplier = math.gcd(int(counts.sum()), *(g.weight for g in goals))
+    scale = int(counts.sum()) // multiplier
+    goals = tuple(dataclasses.replace(g, weight=g.weight // multiplier) for g in goals)
+    return PlanningTask(episode, -1, domain_pddl(step_cost_units(planner) * scale, goals),
+                        problem_pddl(episode, planner.cost_scale, goals, cost_multiplier=scale), tag)
 
 
 def pddl3_task(episode: Episode, space: PreferenceSpace, preference: int, planner: PlannerConfig) -> tuple[str, str]:

@@ -249,3 +249,22 @@ def active_query_figure(curves: pd.DataFrame, metric: str = "TPR") -> Figure:
     np.atleast_1d(axes)[0].legend(fontsize=7)
     fig.tight_layout()
     return fig
+
+
+def regret_figure(normalised: dict[tuple[str, str], np.ndarray], predictors: list[str]) -> Figure:
+    """Distributions of normalised regret (one box per predictor, one panel per beta_eval),
+    every user in every episode; the diamond is the mean."""
+    betas = list(dict.fromkeys(b for _, b in normalised))
+    fig, axes = plt.subplots(1, len(betas), figsize=(4.2 * len(betas), 0.45 * len(predictors) + 1.6), sharey=True)
+    for ax, beta in zip(np.atleast_1d(axes), betas):
+        data = [normalised[(p, beta)] for p in predictors]
+        ax.boxplot(data, vert=False, widths=0.6, showfliers=False, showmeans=True,
+                   meanprops={"marker": "D", "markerfacecolor": "black", "markeredgecolor": "black", "markersize": 4})
+        ax.set_title(f"users at β = {'∅' if beta == 'none' else beta}")
+        ax.set_xlabel("normalised regret")
+        ax.set_xlim(-0.02, 1.02)
+        ax.grid(axis="x", alpha=0.3)
+    np.atleast_1d(axes)[0].set_yticks(range(1, len(predictors) + 1), predictors)
+    np.atleast_1d(axes)[0].invert_yaxis()
+    fig.tight_layout()
+    return fig

@@ -258,6 +258,11 @@ class CompositionalPreferenceNet(PreferenceNet):
         diff = (features[:, :, 1] - features[:, :, 0]) @ self.preference_weights().T  # (B, L, P)
         return torch.log_softmax(choice_log_likelihood(diff, choices, self.beta, self.tau), dim=1)
 
+    def posterior(self, pool: PoolTensors, queries: torch.Tensor, choices: torch.Tensor) -> torch.Tensor:
+        """P(p | S) over all of P. Shapes (B, L, 2), (B, L) -> (B, P)."""
+        unique, inverse = torch.unique(queries, return_inverse=True)
+        return self.log_posterior(self.feature(self.encoder(pool, unique)[inverse]), choices).exp()
+
     def _combine_features(self, features: torch.Tensor, choices: torch.Tensor) -> list[torch.Tensor]:
         """Per-head log-marginals from trajectory features of shape (B, L, 2, d)."""
         return head_log_marginals(self.log_posterior(features, choices), self.value_indices, self.head_sizes)

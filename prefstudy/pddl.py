@@ -183,13 +183,13 @@ def domain_pddl(
     )
 
 
-def _init_facts(episode: Episode, cost_scale: int) -> list[str]:
+def _init_facts(episode: Episode, cost_scale: int, cost_multiplier: int = 1) -> list[str]:
     facts = ["(" + " ".join(f) + ")" for f in sorted(episode.initial_state())]
     facts.append("(= (total-cost) 0)")
     for a in LOCATIONS:
         for b in LOCATIONS:
             # every pair, even a == b: an undefined numeric value makes validators refuse the problem
-            facts.append(f"(= (nav-cost {a} {b}) {math.ceil(cost_scale * nav_cost(a, b))})")
+            facts.append(f"(= (nav-cost {a} {b}) {cost_multiplier * math.ceil(cost_scale * nav_cost(a, b))})")
     return facts
 
 
@@ -197,9 +197,11 @@ def _goal_facts() -> list[str]:
     return [f"(at {obj} {TARGETS[obj]})" for obj in OBJECTS] + [f"(not_holding {ROBOT})"]
 
 
-def problem_pddl(episode: Episode, cost_scale: int, soft_goals: tuple[SoftGoal, ...] = (), *, name: str | None = None) -> str:
-    """The classical problem (with soft goals compiled, if any)."""
-    init = _init_facts(episode, cost_scale)
+def problem_pddl(episode: Episode, cost_scale: int, soft_goals: tuple[SoftGoal, ...] = (), *, name: str | None = None,
+                 cost_multiplier: int = 1) -> str:
+    """The classical problem (with soft goals compiled, if any); navigation costs are
+    multiplied by ``cost_multiplier`` (the expected-cost problems of :mod:`prefstudy.closed_loop`)."""
+    init = _init_facts(episode, cost_scale, cost_multiplier)
     goal = _goal_facts()
     if soft_goals:
         init.append("(normal_mode)")

@@ -53,6 +53,8 @@ STAGES: tuple[StageSpec, ...] = (
     StageSpec("05", "train_model", ("seed", "users", "training"), ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines"), variants=True),
     StageSpec("06", "results_table", ("seed",), ("04_targets_and_baselines", "05_train_model")),
     StageSpec("07", "active_queries", ("seed", "users"), ("02_trajectory_pool", "03_simulated_users", "05_train_model")),
+    StageSpec("08", "closed_loop", ("seed", "users", "planner"),
+              ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines", "05_train_model")),
 )
 STAGE_BY_ID = {s.id: s for s in STAGES}
 

@@ -167,6 +167,18 @@ def predict(model: PreferenceNet, pool: PoolTensors, queries: np.ndarray, choice
     return np.concatenate(out) if out else np.zeros((0, 0), np.int64)
 
 
+def predict_posterior(model: PreferenceNet, pool: PoolTensors, queries: np.ndarray, choices: np.ndarray, device: str,
+                      batch: int = 4096) -> np.ndarray:
+    """The posterior over all of P of a ``compositional`` model. Shapes (M, L, 2), (M, L) -> (M, |P|)."""
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(choices), batch):
+            q = torch.as_tensor(np.asarray(queries[start : start + batch], dtype=np.int64), device=device)
+            c = torch.as_tensor(np.asarray(choices[start : start + batch], dtype=np.int64), device=device)
+            out.append(model.posterior(pool, q, c).double().cpu().numpy())
+    return np.concatenate(out)
+
+
 def _save(path: Path, state: dict) -> None:
     buffer = io.BytesIO()
     torch.save(state, buffer)

@@ -106,6 +106,17 @@ def evaluate_trained(config: StudyConfig, spec: ModelSpec, result: TrainResult, 
     return pd.DataFrame(rows)
 
 
+def load_trained(config: StudyConfig, space: PreferenceSpace, tensors: PoolTensors, models_folder: Path, name: str):
+    """Stage 05's selected model ``name`` in eval mode, or None when it was not trained."""
+    path = Path(models_folder) / name / "best_model.pt"
+    if not path.is_file():
+        return None
+    model = build_model(config, space.head_sizes, tensors, ModelSpec.parse(name, config.training.architecture).architecture)
+    model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
+    model.eval()
+    return model
+
+
 def peak_rss_mib() -> float:
     """This process's peak resident memory in MiB (Linux: ru_maxrss is in KiB). Pages of the
     memory-mapped dataset that training touched count, though every process shares them."""
