@@ -14,10 +14,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from .artifacts import atomic_write_bytes, record_figure
-from .kitchen import GOALS, POSITIONS, RECEPTACLES, START, habitat_name, is_fridge
+from .kitchen import BOWL, FRIDGE, FRUIT, GOALS, POSITIONS, RECEPTACLES, START, is_fridge
 from .trajectory import Trajectory
-
-SKILL_LETTER = {"pick": "P", "place": "L", "open": "O", "close": "C"}
 
 
 def save_figure(fig: Figure, path: Path) -> None:
@@ -37,59 +35,94 @@ def _final_open(trajectory: Trajectory, receptacle: str) -> bool:
     return fact in trajectory.steps[-1].state
 
 
+# One colour per kind of action, the same in the map and in the list of steps.
+ACTION_COLOURS = {"go to": "#5d6d7e", "open": "#d35400", "close": "#1f618d", "pick up": "#1e8449", "put": "#7d3c98"}
+OBJECT_WORDS = {BOWL: "the bowl", FRUIT: "the apple"}
+
+
+def place_words(location: str) -> str:
+    """A receptacle, a goal or the start, as a participant reads it."""
+    if location == FRIDGE:
+        return "the fridge"
+    if location.startswith("cab_push_point_"):
+        return f"drawer {location.rsplit('_', 1)[1]}"
+    if location in GOALS:
+        return "the table"
+    return "the start"
+
+
+def step_words(action: tuple[str, tuple[str, ...]]) -> tuple[str, str]:
+    """(kind, sentence) of one Habitat-vocabulary action: ``("open", "open the fridge")``."""
+    name, args = action
+    if name.startswith("nav"):
+        return "go to", f"go to {place_words(args[0])}"
+    if name.startswith(("open", "close")):
+        kind = name.split("_")[0]
+        return kind, f"{kind} {place_words(args[0])}"
+    if name == "pick":
+        return "pick up", f"pick up {OBJECT_WORDS.get(args[0], args[0])}"
+    return "put", f"put {OBJECT_WORDS.get(args[0], args[0])} on the table"
+
+
 def draw_storyboard(ax: plt.Axes, trajectory: Trajectory, title: str = "") -> None:
-    """Top-down kitchen: receptacles drawn open (hatched) or closed at the end, the robot's
-    path, and numbered markers for each skill (P pick, L place, O open, C close)."""
-    table = Rectangle((0.95, 0.15), 0.95, 0.8, color="#d9c3a5", zorder=0)
-    ax.add_patch(table)
-    ax.text(1.42, 0.05, "table", ha="center", va="top", fontsize=7)
-    ax.add_patch(Rectangle((-1.55, 3.5), 2.15, 0.25, color="#bbbbbb", zorder=0))
+    """A trajectory as a participant reads it: the kitchen from above on the left (receptacles
+    open, hatched, or closed at the end; the robot's path; each skill a numbered dot in its
+    action's colour) and the numbered steps in words on the right, in the same colours."""
+    ax.axis("off")
+    kitchen = ax.inset_axes([0.0, 0.0, 0.5, 0.92])
+    kitchen.add_patch(Rectangle((0.95, 0.15), 0.95, 0.8, color="#d9c3a5", zorder=0))
+    kitchen.text(1.42, 0.05, "table", ha="center", va="top", fontsize=8)
+    kitchen.add_patch(Rectangle((-1.55, 3.5), 2.15, 0.25, color="#bbbbbb", zorder=0))
     for r in RECEPTACLES:
         x, y = POSITIONS[r]
         w, h = (0.5, 0.6) if is_fridge(r) else (0.45, 0.2)
         opened = _final_open(trajectory, r)
-        ax.add_patch(Rectangle((x - w / 2, y - h / 2 + (0.2 if is_fridge(r) else 0.1)), w, h,
-                               facecolor="#fbe3b0" if opened else "#7fa7c9", edgecolor="k",
-                               hatch="//" if opened else None, zorder=1))
-        label = "fridge" if is_fridge(r) else r.replace("cab_push_point_", "d")
-        ax.text(x, y + (0.6 if is_fridge(r) else 0.32), f"{label}\n{'open' if opened else 'closed'}", ha="center", fontsize=6)
-    for g in GOALS:
-        ax.plot(*POSITIONS[g], marker="x", color="k", ms=5)
-    path = [POSITIONS[START]]
-    markers = []
-    here = START
+        kitchen.add_patch(Rectangle((x - w / 2, y - h / 2 + (0.2 if is_fridge(r) else 0.1)), w, h,
+                                    facecolor="#fbe3b0" if opened else "#a9c4dc", edgecolor="k",
+                                    hatch="//" if opened else None, zorder=1))
+        label = "fridge" if is_fridge(r) else r.rsplit("_", 1)[1]
+        kitchen.text(x, y + (0.62 if is_fridge(r) else 0.34), label, ha="center", fontsize=8)
+    path, dots, here = [POSITIONS[START]], [], START
     for i, step in enumerate(trajectory.steps, 1):
-        name, args = step.action
-        if name.startswith("nav"):
-            here = args[0]
+        kind, _ = step_words(step.action)
+        if kind == "go to":
+            here = step.action[1][0]
             path.append(POSITIONS[here])
         else:
-            markers.append((i, SKILL_LETTER[name.split("_")[0]], POSITIONS[here]))
+            dots.append((i, kind, here))
     xy = np.array(path)
-    ax.plot(xy[:, 0], xy[:, 1], "-", color="#c0392b", lw=1.2, zorder=2)
-    ax.plot(*POSITIONS[START], "o", color="#c0392b", ms=6, zorder=3)
-    counts: dict[tuple[float, float], int] = {}
-    for i, letter, (x, y) in markers:
-        n = counts.get((x, y), 0)
-        counts[(x, y)] = n + 1
-        ax.text(x + 0.16 * (n % 4) - 0.24, y - 0.28 - 0.2 * (n // 4), f"{i}{letter}", fontsize=6, ha="center",
-                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "#c0392b", "lw": 0.6}, zorder=4)
-    ax.set_xlim(-2.7, 2.1)
-    ax.set_ylim(-0.2, 4.2)
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    order = [a[1][0] for a in trajectory.actions if a[0] == "place"]
-    ax.set_title(title + ("\n" if title else "") + f"{len(trajectory)} skills, places: " +
-                 " then ".join(habitat_name(o).split("_")[0] for o in order), fontsize=7)
+    kitchen.plot(xy[:, 0], xy[:, 1], "-", color="#c0392b", lw=1.2, alpha=0.7, zorder=2)
+    kitchen.plot(*POSITIONS[START], "o", color="#c0392b", ms=7, zorder=3)
+    kitchen.text(POSITIONS[START][0], POSITIONS[START][1] - 0.3, "start", ha="center", fontsize=8)
+    seen: dict[str, int] = {}
+    for i, kind, where in dots:  # the k-th skill at a place sits on a ring around it
+        k = seen.get(where, 0)
+        seen[where] = k + 1
+        angle = -np.pi / 2 + k * np.pi / 4
+        x, y = POSITIONS[where]
+        kitchen.text(x + 0.32 * np.cos(angle), y - 0.25 + 0.32 * np.sin(angle), str(i), fontsize=7, ha="center",
+                     va="center", color="white", fontweight="bold", zorder=5,
+                     bbox={"boxstyle": "circle,pad=0.2", "fc": ACTION_COLOURS[kind], "ec": "none"})
+    kitchen.set_xlim(-2.7, 2.1)
+    kitchen.set_ylim(-0.2, 4.3)
+    kitchen.set_aspect("equal")
+    kitchen.set_xticks([])
+    kitchen.set_yticks([])
+    size = 9 if len(trajectory) <= 16 else 8 if len(trajectory) <= 22 else 6.5
+    line = min(0.056, 0.9 / max(len(trajectory), 1))
+    for i, step in enumerate(trajectory.steps, 1):
+        kind, words = step_words(step.action)
+        ax.text(0.53, 0.9 - (i - 1) * line, f"{i}. {words}", transform=ax.transAxes, fontsize=size, va="top",
+                color=ACTION_COLOURS[kind], fontweight="bold" if kind != "go to" else "normal")
+    ax.set_title(title, fontsize=12, fontweight="bold", loc="left")
 
 
 def storyboard_figure(trajectories: list[Trajectory], titles: list[str]) -> Figure:
-    """One storyboard panel per trajectory."""
+    """One storyboard per trajectory, two per row."""
     n = len(trajectories)
-    cols = min(n, 3)
+    cols = min(n, 2)
     rows = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(3.3 * cols, 3.2 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(6.4 * cols, 4.6 * rows), squeeze=False)
     for ax, trajectory, title in zip(axes.flat, trajectories, titles):
         draw_storyboard(ax, trajectory, title)
     for ax in list(axes.flat)[n:]:
@@ -117,8 +150,8 @@ def pool_histograms(lengths: np.ndarray, costs: np.ndarray, episodes: np.ndarray
 
 def query_figure(queries: list[tuple[Trajectory, Trajectory, str]]) -> Figure:
     """Queries as a user sees them: per row, two storyboards side by side and the question."""
-    fig, axes = plt.subplots(len(queries), 2, figsize=(6.6, 3.6 * len(queries)), squeeze=False)
-    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.9, wspace=0.05, hspace=0.55)
+    fig, axes = plt.subplots(len(queries), 2, figsize=(12.8, 4.8 * len(queries)), squeeze=False)
+    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=0.9, wspace=0.05, hspace=0.35)
     for row, (trajectory_a, trajectory_b, title) in zip(axes, queries):
         draw_storyboard(row[0], trajectory_a, "A")
         draw_storyboard(row[1], trajectory_b, "B")
