@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from .artifacts import atomic_write_bytes, record_figure
-from .kitchen import BOWL, FRIDGE, FRUIT, GOALS, POSITIONS, RECEPTACLES, START, is_fridge
+from .kitchen import BOWL, FRIDGE, FRUIT, GOALS, OBJECT_START, POSITIONS, RECEPTACLES, START, is_fridge
 from .trajectory import Trajectory
 
 
@@ -48,6 +48,8 @@ def place_words(location: str) -> str:
         return f"drawer {location.rsplit('_', 1)[1]}"
     if location in GOALS:
         return "the table"
+    if location in OBJECT_WORDS:  # an object where it starts (it is only reached before it is picked)
+        return f"{OBJECT_WORDS[location]} in {place_words(OBJECT_START[location])}"
     return "the start"
 
 

@@ -110,3 +110,22 @@ def choices_from_uniforms(probs: np.ndarray, u: np.ndarray) -> np.ndarray:
 def beta_label(beta: float | None) -> str:
     """``"none"`` for the noise-free user (the paper's beta = ∅), else e.g. ``"10"``, ``"0.5"``."""
     return "none" if beta is None else f"{beta:g}"
+
+
+def parse_beta(text: str) -> float | None:
+    """The inverse of :func:`beta_label`: ``"none"`` is the noise-free user, else a beta > 0.
+
+    Raises:
+        PrefstudyError: for anything else, naming the value.
+    """
+    from .errors import PrefstudyError
+
+    if str(text).strip().lower() in ("none", "∅"):
+        return None
+    try:
+        beta = float(text)
+    except ValueError:
+        beta = float("nan")
+    if not beta > 0 or beta == float("inf"):
+        raise PrefstudyError(f"assumed_beta {text!r}: give a number > 0, or 'none' for the noise-free user")
+    return beta
