@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # pip's notes about the machine's local indexes are noise; errors still fail the pipe.
 QUIET := 2>&1 | { grep -v "is ignored: it is neither a file nor a directory" || true; }
 
-.PHONY: FORCE env browser reproduce publish paper test lint unit nbval bench lock
+.PHONY: FORCE env browser session reproduce publish paper test lint unit nbval bench lock
 
 env: $(STAMP)
 
@@ -50,6 +50,13 @@ publish: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/robustness_boltzmann.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml --publish
+
+# A query session for a person (notebook 09 served by Voila): reads the default run's artifacts.
+SESSION_PORT ?= 8866
+session: $(STAMP)
+	@test -f data/default/03_simulated_users/costs.npz || { echo "make session: run make reproduce first: the session reads the default run's artifacts"; exit 2; }
+	@echo "Query session: open http://127.0.0.1:$(SESSION_PORT)/ in a browser (Ctrl-C stops the server); answers go to data/default/sessions/"
+	MPLBACKEND=agg $(VENV)/bin/voila notebooks/09_query_session.ipynb --no-browser --port=$(SESSION_PORT) --Voila.ip=127.0.0.1
 
 paper: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/paper.yaml

@@ -1,5 +1,6 @@
 # The paper's scale on a budget (issue 11): the dataset of configs/paper.yaml (M = 2,627,664),
-# the paper's architecture and our compositional one, ONE grid point and ONE epoch, so that the
+# the paper's architecture and our compositional one (noise-free distribution targets), ONE grid
+# point and ONE epoch, so that the
 # whole of it trains in about 90 minutes on a 2-core machine. Budgeted: the paper trains up to
 # 50 epochs over a 3 x 3 grid. Train it with: python -m prefstudy sweep --config configs/paper_budget.yaml
 seed: 0
@@ -23,4 +24,4 @@ training:
   sampling: sequences
   parallel: 2
   threads: 1
-  models: [distribution_none, noisy_distribution_1, compositional_distribution_none, compositional_distribution_1]
+  models: [distribution_none, compositional_distribution_none]

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import io
 import os
+import time
 from pathlib import Path
 from urllib.parse import parse_qs
 
@@ -28,6 +29,7 @@ from .sessions import ANSWER_CODES, Session, new_session_id, now, read_session, 
 from .users import ChoiceModel
 
 ANSWER_LABELS = {"A": "A", "B": "B", "none": "no preference"}
+REPEAT_CLICK_S = 0.6  # a click handled this soon after a new query was drawn repeats the previous one
 
 
 def page_settings(config: str, session: str) -> dict[str, str]:
@@ -215,12 +217,13 @@ def session_widgets(session: QuerySession, pool, space, plan_for):
         if not done:
             a, b = session.current_pair()
             number = len(session.session.answers) + 1
-            progress.value = f"<h3 data-query='{number}'>Query {number} of {session.session.queries_total}</h3>" \
-                             "<p>Which way of setting the table do you prefer?</p>"
             left.value, right.value = storyboard(a, "A"), storyboard(b, "B")
             caption.value = f"<small data-pair='{a},{b}'>session {session.session.session_id} · A: trajectory {a} · B: trajectory {b}</small>"
             for button in buttons.values():
                 button.disabled = False
+            # last: the new query's number appears when its storyboards are drawn
+            progress.value = f"<h3 data-query='{number}'>Query {number} of {session.session.queries_total}</h3>" \
+                             "<p>Which way of setting the table do you prefer?</p>"
             return
         best = session.map_preference()
         progress.value = f"<h3 data-query='done'>Thank you: all {session.session.queries_total} queries answered</h3>"
@@ -247,13 +250,19 @@ def session_widgets(session: QuerySession, pool, space, plan_for):
                            w.HTML("<p>In your own words: what did you prefer?</p>"), *menus, keep)
         left.layout.display = right.layout.display = "none"
 
+    shown_at = [0.0]
+
     def click(key: str):
         def handler(_button) -> None:
-            number = len(session.session.answers) + 1
-            for button in buttons.values():  # a second click while this one is handled changes nothing
+            # The kernel handles clicks one after another: a double click's second click arrives
+            # right after the first one's new query is drawn, before anyone could have seen it.
+            if time.monotonic() - shown_at[0] < REPEAT_CLICK_S:
+                return
+            for button in buttons.values():
                 button.disabled = True
-            session.answer(number, key)
+            session.answer(len(session.session.answers) + 1, key)
             render()
+            shown_at[0] = time.monotonic()
         return handler
 
     for key, button in buttons.items():

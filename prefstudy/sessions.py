@@ -26,6 +26,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from .artifacts import atomic_write_text
 from .errors import ArtifactError
@@ -136,3 +137,41 @@ def load_sessions(folder: Path, queries: int) -> SessionSet:
     arrays = {"preferences": np.unique(stated[stated >= 0]), "queries": pairs, "example_sequence": np.arange(len(complete)),
               "example_preference": stated, "choices_none": choices}
     return SessionSet(DatasetSplit("sessions", arrays), sessions, tuple(s.session_id for s in sessions if not s.complete))
+
+
+def evaluate_sessions(config, dataset_folder: Path, folder: Path, draws: int = 1000):
+    """TPR and AOR of the exact posterior's MAP (at each session's assumed beta) on the saved
+    sessions with a stated preference, and the counts of sessions.
+
+    Returns:
+        (counts, rows): a dict of how many sessions there are, complete, incomplete and with a
+        stated preference; evaluation rows as notebook 04's (None when no session can be scored).
+    """
+    from .artifacts import load_npz
+    from .dataset import DatasetSplit, load_choice_model
+    from .evaluation import TestContext, evaluate
+    from .posterior import exact_posterior, map_preference
+    from .preferences import preference_space
+    from .targets import answer_codes
+
+    found = load_sessions(folder, config.dataset.queries)
+    split = found.split
+    stated = np.asarray(split.example_preference) >= 0
+    counts = {"sessions": len(found.sessions), "complete": len(split), "incomplete": len(found.incomplete),
+              "with a stated preference": int(stated.sum())}
+    if not stated.any():
+        return counts, None
+    space = preference_space(config)
+    costs = np.asarray(load_npz(Path(dataset_folder) / "costs.npz")["costs"])
+    choice = load_choice_model(dataset_folder)
+    complete = [s for s in found.sessions if s.complete and len(s.answers) == config.dataset.queries]
+    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 10]))
+    predicted = np.array([map_preference(exact_posterior(np.asarray(split.queries)[[k]], np.zeros(1, np.int64),
+                                                         np.asarray(split.choices(None))[[k]], costs, s.assumed_beta, choice), rng)[0]
+                          for k, s in enumerate(complete)])
+    scored = DatasetSplit("sessions", {**split.arrays, "example_sequence": np.flatnonzero(stated),
+                                       "example_preference": np.asarray(split.example_preference)[stated],
+                                       "choices_none": np.asarray(split.choices(None))[stated]})
+    context = TestContext(scored, costs, answer_codes(np.asarray(split.queries), costs, choice.tau),
+                          np.zeros(space.size, bool), space, config, choice, np.zeros(0, np.int64))
+    return counts, pd.DataFrame(evaluate(context, predicted[stated], None, "exact posterior (people)", config.seed, draws))

@@ -1,0 +1,77 @@
+"""The session file and the loader (issue 15): sessions of people as a dataset split."""
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+from prefstudy.errors import ArtifactError
+from prefstudy.sessions import Session, load_sessions, read_session, save_session, session_path
+
+
+def session(session_id, answers, complete, stated=None):
+    return Session(session_id, "default", "abc", "0.1", 10.0, "random", 0, 3, "2026-12-13T00:00:00+00:00",
+                   [{"query": k + 1, "pair": list(pair), "answer": answer, "asked_at": "t", "answered_at": "t"}
+                    for k, (pair, answer) in enumerate(answers)], complete, stated)
+
+
+def test_a_saved_session_reads_back_whole(tmp_path):
+    original = session("20261213T000000-0000000a", [((1, 2), "A"), ((3, 4), "none")], False)
+    path = save_session(tmp_path, original)
+    assert path == tmp_path / "20261213T000000-0000000a.json" and json.loads(path.read_text())["format"] == 1
+    assert read_session(path) == original
+
+
+def test_the_loader_gives_a_split_of_complete_sessions_and_names_incomplete_ones(tmp_path):
+    save_session(tmp_path, session("20261213T000000-00000001", [((1, 2), "A"), ((3, 4), "B"), ((5, 6), "none")], True, 4))
+    save_session(tmp_path, session("20261213T000000-00000002", [((1, 2), "B")], False))
+    save_session(tmp_path, session("20261213T000000-00000003", [((7, 8), "B"), ((3, 4), "A"), ((1, 2), "A")], True))
+    sessions = load_sessions(tmp_path, 3)
+    split = sessions.split
+    assert sessions.incomplete == ("20261213T000000-00000002",) and len(sessions.sessions) == 3
+    assert split.queries.shape == (2, 3, 2) and split.example_queries().tolist()[0] == [[1, 2], [3, 4], [5, 6]]
+    assert split.choices(None).tolist() == [[0, 1, 2], [1, 0, 0]]  # A, B, none codes of prefstudy.users
+    assert split.example_preference.tolist() == [4, -1] and split.preferences.tolist() == [4]
+    assert len(load_sessions(tmp_path / "none_yet", 3).split) == 0
+
+
+@pytest.mark.parametrize("edit, key", [(lambda d: d.pop("strategy"), "'strategy'"), (lambda d: d.update(format=2), "'format'"),
+                                        (lambda d: d["answers"][0].update(answer="C"), "'answers[0]'")])
+def test_a_damaged_session_file_names_the_file_and_the_key(tmp_path, edit, key):
+    path = save_session(tmp_path, session("20261213T000000-0000000b", [((1, 2), "A")], False))
+    data = json.loads(path.read_text())
+    edit(data)
+    path.write_text(json.dumps(data))
+    with pytest.raises(ArtifactError, match=f"{path.name}: .*{re.escape(key)}"):
+        read_session(path)
+
+
+def test_a_session_that_cannot_be_written_is_a_clear_error(tmp_path):
+    (tmp_path / "sessions").write_text("a file, not a folder")
+    with pytest.raises(ArtifactError, match="the session cannot be saved"):
+        save_session(tmp_path / "sessions", session("20261213T000000-0000000c", [], False))
+    with pytest.raises(ArtifactError, match="not a session id"):
+        session_path(tmp_path, "../../etc/passwd")
+
+
+def test_a_query_session_records_one_answer_per_query_and_resumes(tmp_path):
+    from prefstudy.active import QueryPool
+    from prefstudy.config import StudyConfig
+    from prefstudy.query_app import QuerySession
+    from prefstudy.users import ChoiceModel
+
+    costs = np.random.default_rng(0).normal(size=(12, 27))
+    pairs = np.array([[i, i + 1] for i in range(11)])
+    candidates = QueryPool(pairs, np.zeros(11, dtype=np.int64), costs)
+    kwargs = {"candidates": candidates, "choice": ChoiceModel(0.1, 1.0), "assumed_beta": 10.0, "strategy": "information_gain",
+              "episode": 0, "queries": 4, "folder": tmp_path, "rng": np.random.default_rng(1)}
+    first = QuerySession(StudyConfig(name="t"), **kwargs)
+    assert first.answer(1, "A") and not first.answer(1, "A")  # the second click on query 1 records nothing
+    assert first.answer(2, "B")
+    saved = read_session(session_path(tmp_path, first.session.session_id))
+    assert len(saved.answers) == 2 and not saved.complete
+    resumed = QuerySession(StudyConfig(name="t"), **{**kwargs, "rng": np.random.default_rng(2)}, resume=saved)
+    assert np.allclose(resumed.posterior, first.posterior) and resumed.current == first.current
+    assert resumed.answer(3, "none") and resumed.answer(4, "A") and resumed.done
+    assert read_session(session_path(tmp_path, first.session.session_id)).complete
