@@ -55,6 +55,7 @@ class QuerySession:
                  resume: Session | None = None) -> None:
         from . import __version__
 
+        strategy = strategy if resume is None else resume.strategy  # a resumed session keeps its own settings
         if strategy not in STRATEGIES:
             raise PrefstudyError(f"strategy {strategy!r}: use one of {', '.join(STRATEGIES)}")
         self.folder, self.rng, self.predict, self.strategy = Path(folder), rng, predict, strategy

@@ -58,8 +58,11 @@ def execute_task(args: list[str], env: dict[str, str], root: str) -> tuple[int, 
         process.wait()
         raise
     log.seek(0)
-    errors = [line[len("error: "):].strip() for line in log if line.startswith("error: ")]
-    error = "" if process.returncode == 0 else (errors[-1] if errors else f"exited with status {process.returncode}")
+    lines = [line.strip() for line in log if line.strip()]
+    errors = [line[len("error: "):] for line in lines if line.startswith("error: ")]
+    # without the notebook's own error line (a kernel that died, say), the last line of the traceback
+    fallback = f"exited with status {process.returncode}" + (f" ({lines[-1][:300]})" if lines else "")
+    error = "" if process.returncode == 0 else (errors[-1] if errors else fallback)
     return process.returncode, error, time.perf_counter() - started
 
 

@@ -42,6 +42,9 @@ def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
     table = read_manifest("smoke", "06_results_table")["summary"]
     assert table["models_trained"] == 11 and table["cells"] == 8 * 15  # the paper's models; ours sit in table1_extension
     assert "Compositional Single Target (ext.)" in (tmp / "data/smoke/06_results_table/table1_extension.md").read_text()
+    closed = read_manifest("smoke", "08_closed_loop")["summary"]
+    assert closed["validated_plans"] > 0 and 0 <= closed["symk_agreement"] <= 1
+    assert set(closed["expected_le_map"]) == {"none", "10", "1", "0.5"}
 
 
 def test_trained_models_respect_the_bayes_ceiling(smoke_chain):
