@@ -35,6 +35,7 @@ from .stages import STAGES, is_fresh, upstream_problem, variant_names
 
 NOTEBOOKS = PROJECT_ROOT / "notebooks"
 RUNS_ROOT = PROJECT_ROOT / "runs"
+KERNEL_START_TRIES = 3  # a kernel that dies before its first reply is started again
 STOP_GRACE_S = 4.0  # how long interrupted kernels get to clean up before they are killed
 
 
@@ -56,16 +57,23 @@ def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_
     from papermill.exceptions import PapermillExecutionError
 
     output.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        papermill.execute_notebook(
-            str(notebook), str(output), parameters={"config": str(config_path), **(extra or {})},
-            cwd=str(PROJECT_ROOT), kernel_name="python3", progress_bar=extra is None,
-            execution_timeout=cell_timeout_s, request_save_on_cell_execute=True,
-        )
-    except PapermillExecutionError as error:
-        raise PrefstudyError(
-            f"{notebook.name} failed in cell {error.exec_count}: {error.ename}: {error.evalue} (executed copy: {output})"
-        ) from None
+    for attempt in range(KERNEL_START_TRIES):
+        try:
+            papermill.execute_notebook(
+                str(notebook), str(output), parameters={"config": str(config_path), **(extra or {})},
+                cwd=str(PROJECT_ROOT), kernel_name="python3", progress_bar=extra is None,
+                execution_timeout=cell_timeout_s, request_save_on_cell_execute=True,
+            )
+            return
+        except PapermillExecutionError as error:
+            raise PrefstudyError(
+                f"{notebook.name} failed in cell {error.exec_count}: {error.ename}: {error.evalue} (executed copy: {output})"
+            ) from None
+        except RuntimeError as error:
+            # kernels started at the same moment by several processes can race for a TCP port;
+            # the loser dies before its first reply and nothing of the notebook has run yet
+            if "Kernel died before replying to kernel_info" not in str(error) or attempt == KERNEL_START_TRIES - 1:
+                raise PrefstudyError(f"{notebook.name}: the kernel did not start ({error}) (executed copy: {output})") from None
 
 
 def publishable(notebook: dict) -> dict:

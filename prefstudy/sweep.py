@@ -98,7 +98,7 @@ def connect(config, address: str | None) -> str:
 
 def ray_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int, done: list[str],
               address: str | None = None) -> None:
-    """Run the stale models of stage 05 as Ray tasks; the runner's ``_run_stage`` otherwise.
+    """Run the stale models of stage 05 as Ray tasks (in place of the runner's ``_run_stage``).
 
     Every task runs to its end: a failed one is reported by model with its notebook's error,
     after the others finished. Ctrl-C cancels the tasks (their notebooks are interrupted and
@@ -129,7 +129,10 @@ def ray_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell
             if not ready:
                 continue
             label, variant = labels[ready[0]]
-            status, error, seconds = ray.get(ready[0])
+            try:
+                status, error, seconds = ray.get(ready[0])
+            except ray.exceptions.RayError as failure:  # the worker itself died (killed, out of memory)
+                status, error, seconds = 1, f"the Ray task failed ({type(failure).__name__})", 0.0
             finished += 1
             if status == 0 and not is_fresh(config, spec.id, variant):
                 status, error = 1, missing_artifacts(config, spec)
