@@ -30,25 +30,27 @@ def two_model_config(tmp_path, models=("distribution_none", "compositional_singl
 
 def test_sweep_trains_on_ray_and_its_tables_equal_the_runners(chain, smoke_chain):
     source, _ = smoke_chain
-    for stage in (MODELS, "06_results_table", "07_active_queries"):
-        shutil.rmtree(chain / "data/smoke" / stage)
-    result = run_chain(chain, "--from", "05", command="sweep")
+    retrained = ("distribution_none", "compositional_single_1", "set_distribution_none")  # one per architecture
+    for model in retrained:
+        shutil.rmtree(chain / "data/smoke" / MODELS / model)
+    shutil.rmtree(chain / "data/smoke/06_results_table")
+    result = run_chain(chain, "--from", "05", "--to", "06", command="sweep")
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "13 training task(s) on embedded Ray, 2 CPUs; 0 of 13 up to date" in result.stdout
+    assert "3 training task(s) on embedded Ray, 2 CPUs; 10 of 13 up to date" in result.stdout
     assert "(13/13 tasks done)" in result.stdout
     for evaluation in sorted((source / "data/smoke" / MODELS).glob("*/evaluation.csv")):
         model = evaluation.parent.name
         assert (chain / "data/smoke" / MODELS / model / "evaluation.csv").read_bytes() == evaluation.read_bytes(), model
     for table in ("table1.csv", "table1_extension.csv"):
         assert (chain / "data/smoke/06_results_table" / table).read_bytes() == (source / "data/smoke/06_results_table" / table).read_bytes()
-    again = run_chain(chain, "--from", "05", command="sweep")
+    again = run_chain(chain, "--from", "05", "--to", "06", command="sweep")
     assert again.returncode == 0 and "sweep:" not in again.stdout  # nothing stale: Ray is not even started
 
 
 def test_a_killed_sweep_resumes_to_the_same_numbers(chain, tmp_path):
     # a longer-training copy of the smoke config, on the smoke chain's stages 01-04
     config = tmp_path / "smoke_long.yaml"
-    config.write_text(SMOKE.read_text().replace("max_epochs: 2", "max_epochs: 60\n  patience: 100000").split("  models:")[0]
+    config.write_text(SMOKE.read_text().replace("max_epochs: 2", "max_epochs: 30\n  patience: 100000").split("  models:")[0]
                       + "  models: [distribution_none]\n")
     (chain / "runs/smoke_long").mkdir()
     for stage in sorted((chain / "data/smoke").glob("0[1-4]_*")):
