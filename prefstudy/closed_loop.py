@@ -303,6 +303,8 @@ def run_closed_loop(context, pool: TrajectoryPool, space: PreferenceSpace, confi
     queries, sequence = np.asarray(split.queries), np.asarray(split.example_sequence)
     true = np.asarray(split.example_preference, dtype=np.int64)
     episodes = len(pool.episodes)
+    pool_ids = [np.flatnonzero(book.episode[: book.pool_size] == e) for e in range(episodes)]
+    example_queries = split.example_queries()
     rows, normalised, agreement, executed = [], {}, [], set()
     for b, beta in enumerate(context.levels):
         label = beta_label(beta)
@@ -311,14 +313,13 @@ def run_closed_loop(context, pool: TrajectoryPool, space: PreferenceSpace, confi
         plans = {"true preference": map_ids[:, true].T, "hard goal only": np.broadcast_to(base_ids, (len(true), episodes))}
         plans["PR (MAP plan)"] = map_ids[:, perfectly_rational(consistent_mask(context.codes, sequence, choices), rng)].T
         rng = np.random.default_rng(np.random.SeedSequence([config.seed, 8, b]))
-        pool_ids = [np.flatnonzero(book.episode[: book.pool_size] == e) for e in range(episodes)]
         plans["random trajectory"] = np.stack([ids[rng.integers(len(ids), size=len(true))] for ids in pool_ids], axis=1)
         posteriors = {"Bayes-optimal": exact_posterior(queries, sequence, choices, context.costs, beta, context.choice)}
         for entry in predictors.values():
             if entry is None:
                 continue
             name, predict = entry
-            out = predict(split.example_queries(), choices, beta)
+            out = predict(example_queries, choices, beta)
             if out is None:  # no model trained for this beta
                 continue
             if out.ndim == 2:

@@ -67,6 +67,7 @@ class QuerySession:
         self.pairs = candidates.pairs[self.pair_ids]
         self.likelihood = candidates.likelihood(choice, self.assumed_beta)[self.pair_ids]  # (C, |P|, 3)
         self.log_likelihood = np.log(np.maximum(self.likelihood, 1e-300))
+        self.outcome_entropy = _entropy(self.likelihood)  # (C, |P|), for information gain
         self.session = resume or Session(new_session_id(rng), config.name, config_sha256(config), __version__,
                                          assumed_beta, strategy, int(episode), queries, now())
         self.log_post = np.zeros(self.likelihood.shape[1])
@@ -109,7 +110,7 @@ class QuerySession:
         if self.strategy == "random":
             score = self.rng.random(len(self.pairs))
         else:
-            score = scores(self.strategy, self.posterior[None, :], self.likelihood, _entropy(self.likelihood))[0]
+            score = scores(self.strategy, self.posterior[None, :], self.likelihood, self.outcome_entropy)[0]
         return int(np.argmax(np.where(available, score, -np.inf)))
 
     def answer(self, query: int, answer: str) -> bool:
@@ -169,10 +170,12 @@ def marginal_figure(session: QuerySession, space, model_marginals: list[np.ndarr
     """Bar charts of each sub-preference's posterior marginal (and a model's, if given)."""
     import matplotlib.pyplot as plt
 
-    post = session.posterior
+    from .posterior import marginals
+
+    heads = marginals(session.posterior[None, :], space.value_indices, space.head_sizes)
     fig, axes = plt.subplots(1, len(space.sub_preferences), figsize=(3.2 * len(space.sub_preferences), 2.2))
     for n, (ax, sub) in enumerate(zip(np.atleast_1d(axes), space.sub_preferences)):
-        mass = [post[space.value_indices[:, n] == v].sum() for v in range(len(sub.values))]
+        mass = heads[n][0]
         ax.barh(range(len(sub.values)), mass, color="#2e86c1", label="exact posterior")
         if model_marginals is not None:
             ax.scatter(model_marginals[n], range(len(sub.values)), color="k", marker="D", zorder=3, label="learned model")

@@ -116,11 +116,13 @@ class SessionSet:
             session, the answers as ``choices_none`` (real answers take the noise-free slot),
             ``example_preference`` the stated preference or -1.
         sessions: every session read, complete or not.
+        complete: the sessions of the split, in its order.
         incomplete: ids of the sessions that stopped before their last query.
     """
 
     split: object
     sessions: tuple[Session, ...]
+    complete: tuple[Session, ...]
     incomplete: tuple[str, ...]
 
 
@@ -136,7 +138,8 @@ def load_sessions(folder: Path, queries: int) -> SessionSet:
     stated = np.array([-1 if s.stated_preference is None else s.stated_preference for s in complete], dtype=np.int64)
     arrays = {"preferences": np.unique(stated[stated >= 0]), "queries": pairs, "example_sequence": np.arange(len(complete)),
               "example_preference": stated, "choices_none": choices}
-    return SessionSet(DatasetSplit("sessions", arrays), sessions, tuple(s.session_id for s in sessions if not s.complete))
+    return SessionSet(DatasetSplit("sessions", arrays), sessions, tuple(complete),
+                      tuple(s.session_id for s in sessions if not s.complete))
 
 
 def evaluate_sessions(config, dataset_folder: Path, folder: Path, draws: int = 1000):
@@ -164,11 +167,10 @@ def evaluate_sessions(config, dataset_folder: Path, folder: Path, draws: int = 1
     space = preference_space(config)
     costs = np.asarray(load_npz(Path(dataset_folder) / "costs.npz")["costs"])
     choice = load_choice_model(dataset_folder)
-    complete = [s for s in found.sessions if s.complete and len(s.answers) == config.dataset.queries]
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 10]))
     predicted = np.array([map_preference(exact_posterior(np.asarray(split.queries)[[k]], np.zeros(1, np.int64),
                                                          np.asarray(split.choices(None))[[k]], costs, s.assumed_beta, choice), rng)[0]
-                          for k, s in enumerate(complete)])
+                          for k, s in enumerate(found.complete)])
     scored = DatasetSplit("sessions", {**split.arrays, "example_sequence": np.flatnonzero(stated),
                                        "example_preference": np.asarray(split.example_preference)[stated],
                                        "choices_none": np.asarray(split.choices(None))[stated]})
