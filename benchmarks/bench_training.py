@@ -8,21 +8,32 @@ Uses the default run's pool (data/default/02_trajectory_pool/trajectory_pool.jso
    trajectory of the batch once vs every query trajectory separately; prints both times,
    the ratio and the loss difference.
 2. Training examples per second at the default and the paper architecture (2 threads).
-3. The paper architecture at batch 1024 drawn as the dataset groups examples (64 sequences ×
-   16 preferences, every preference of the train split answering each sequence): the first
-   layer's trajectory block once per sequence (``forward_shared``) vs per example; the ratio.
+3. Shared per-sequence computation at the paper's scale, on real batches: `training.sampling:
+   sequences` at batch 1024 (64 sequences x 16 preferences, every preference of the train split
+   answering each sequence) from the default run's data (pool of 206) and the paper_budget
+   run's if it exists (pool of 802; `python -m prefstudy run --config configs/paper_budget.yaml --to 04`).
+   For the paper architecture: the first layer's trajectory block once per sequence
+   (``forward_shared``) vs per example (``forward``), the ratio, and the bound on any exact
+   sharing: both must run the BiLSTM forward and backward over the batch's distinct
+   trajectories, so the ratio cannot exceed step(forward) / step(encoder alone). The same
+   bound for the compositional architecture, and how many examples of a batch have identical
+   inputs (what merging them could save).
 """
 
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from prefstudy.config import load_config
 from prefstudy.model import head_losses, pool_tensors
+from prefstudy.notebook import open_study
 from prefstudy.pool import load_pool
-from prefstudy.train import build_model
+from prefstudy.preferences import preference_space
+from prefstudy.train import BatchPlan, build_model
+from prefstudy.training_stage import ModelSpec, split_examples
 
 HEADS = (3, 3, 3)
 
@@ -47,6 +58,16 @@ def step_time(model, forward, pool, data, repeats):
     return float(np.median(times)), losses[0]
 
 
+def encoder_time(model, pool, ids, repeats):
+    """Median seconds of the BiLSTM's forward and backward over trajectories ``ids`` alone."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        model.encoder(pool, ids).sum().backward()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
 def main() -> None:
     torch.set_num_threads(2)
     torch.use_deterministic_algorithms(True)
@@ -67,19 +88,43 @@ def main() -> None:
         data = batch(rng, len(trajectories), size, config.dataset.queries)
         per_step, _ = step_time(model, model.forward, pool, data, 10)
         print(f"{name} architecture, batch {size}: {size / per_step:,.0f} training examples/s on 2 threads")
-    config = load_config("configs/paper.yaml")
-    torch.manual_seed(0)
-    model = build_model(config, HEADS, pool)
-    sequences = rng.integers(len(trajectories), size=(64, config.dataset.queries, 2))
-    queries = torch.as_tensor(np.repeat(sequences, 16, axis=0))
-    choices = torch.as_tensor(rng.integers(3, size=(1024, config.dataset.queries)))
-    targets = [torch.softmax(torch.as_tensor(rng.normal(size=(1024, k)), dtype=torch.float32), 1) for k in HEADS]
-    data = (queries, choices, targets)
-    current, current_loss = step_time(model, model.forward, pool, data, 5)
-    shared, shared_loss = step_time(model, model.forward_shared, pool, data, 5)
-    print(f"paper architecture, batch 1024 of 64 sequences x 16 preferences: per example {1024 / current:,.0f} examples/s, "
-          f"shared first layer {1024 / shared:,.0f} examples/s, ratio {current / shared:.1f}x, "
-          f"|loss difference| {abs(current_loss - shared_loss):.2e}")
+    shared_computation()
+
+
+def shared_computation() -> None:
+    for name in ("default", "paper_budget"):
+        if Path(f"data/{name}/04_targets_and_baselines/manifest.json").exists():
+            shared_computation_on(name)
+
+
+def shared_computation_on(name: str) -> None:
+    study = open_study(f"configs/{name}.yaml", {})
+    space = preference_space(study)
+    data = Path("data") / name
+    pool = pool_tensors(load_pool(data / "02_trajectory_pool" / "trajectory_pool.json").trajectories, with_state=False)
+    paper = load_config("configs/paper.yaml")
+    for architecture in ("concat", "compositional"):
+        spec = ModelSpec.parse(f"{architecture}_distribution_none")
+        train = split_examples(data / "03_simulated_users", data / "04_targets_and_baselines", "train", spec, space, study)
+        plan = BatchPlan(train, 1024, "sequences")
+        perm = np.random.default_rng(0).permutation(plan.units)
+        index = plan.batch(perm, 0)
+        queries, choices, targets = train.batch(index, "cpu")
+        distinct = len(np.unique(np.concatenate([np.asarray(train.sequence[index])[:, None], choices.numpy()], axis=1), axis=0))
+        torch.manual_seed(0)
+        model = build_model(paper, space.head_sizes, pool, architecture)
+        trajectories = torch.unique(queries)
+        data_ = (queries, choices, targets)
+        per_example, per_example_loss = step_time(model, model.forward, pool, data_, 5)
+        encoder = encoder_time(model, pool, trajectories, 5)
+        line = (f"{architecture} (paper sizes), {name} data, batch {len(index)} = {len(np.unique(train.sequence[index]))} sequences, "
+                f"{len(trajectories)} distinct trajectories, {distinct} distinct inputs: per example {len(index) / per_example:,.0f} examples/s")
+        if architecture == "concat":
+            shared, shared_loss = step_time(model, model.forward_shared, pool, data_, 5)
+            line += (f", shared first layer {len(index) / shared:,.0f} examples/s, ratio {per_example / shared:.1f}x "
+                     f"(|loss difference| {abs(per_example_loss - shared_loss):.1e})")
+        print(line + f"; BiLSTM alone {encoder * 1e3:.0f} of {per_example * 1e3:.0f} ms per step: "
+              f"any exact sharing is at most {per_example / encoder:.1f}x")
 
 
 if __name__ == "__main__":
