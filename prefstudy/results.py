@@ -112,6 +112,28 @@ def split_comparison(rows: dict[str, pd.DataFrame], metric: str = "TPR") -> pd.D
     return table.round(3)
 
 
+def selection_table(studies: dict[str, StudyConfig]) -> pd.DataFrame | None:
+    """What each selection rule keeps for the paper's models, under each split.
+
+    Args:
+        studies: {split name: the study trained under it}.
+
+    Returns:
+        Index (model, split, rule); the kept step's epoch, validation loss and TPR (at
+        beta_train, on that evaluation's sample) and the test TPR at each beta_eval (notebook
+        05's ``selection.csv``); None when no paper model has one.
+    """
+    frames = []
+    for split, study in studies.items():
+        for _, _, model in TABLE1_COLUMNS:
+            path = stage_dir(study.name, "05_train_model") / model / "selection.csv"
+            if read_manifest(study.name, f"05_train_model/{model}") is not None and path.is_file():
+                frames.append(pd.read_csv(path).assign(split=split))
+    if not frames:
+        return None
+    return pd.concat(frames).set_index(["model", "split", "rule"]).drop(columns="step").round(3)
+
+
 def split_figure(table: pd.DataFrame) -> Figure:
     """TPR under the two splits per model, one panel per beta_eval (from split_comparison)."""
     names = [c for c in table.columns if "−" not in c]

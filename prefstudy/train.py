@@ -114,15 +114,35 @@ class GridPoint:
 
 
 @dataclass(frozen=True)
+class KeptState:
+    """The state one selection rule keeps: the best validation score seen so far.
+
+    Attributes:
+        step, epoch: when it was reached. val_loss, val_tpr: on that evaluation's sample.
+        state: the network's weights. weights: the loss weights' (their log-variances).
+    """
+
+    step: int
+    epoch: float
+    val_loss: float
+    val_tpr: float
+    state: dict
+    weights: dict
+
+
+@dataclass(frozen=True)
 class TrainResult:
-    """What one training run gives: the selected state (best validation score), its
-    validation loss on the sample, the curves, and the loss weights of that state."""
+    """What one training run gives: the selected state (best validation score under
+    ``training.selection``), its validation loss on the sample, the curves, the loss weights
+    of that state, and what each rule of :data:`SELECTION_RULES` kept in the same run (the
+    configured rule's is the selected state; early stopping follows the configured rule)."""
 
     point: GridPoint
     best_state: dict
     best_val_loss: float
     history: list[dict]
     alphas: np.ndarray
+    kept: dict[str, KeptState]
 
 
 def model_config(training: TrainingConfig) -> ModelConfig:
@@ -134,14 +154,20 @@ def build_model(config: StudyConfig, head_sizes: tuple[int, ...], pool: PoolTens
     return ARCHITECTURES[architecture](model_config(config.training), config.dataset.queries, head_sizes, n_facts)
 
 
-def validation_score(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str, selection: str) -> tuple[float, float]:
-    """``(score, loss)`` on ``data[index]``: the score to minimise is the loss, or -TPR for
-    ``selection: tpr``."""
-    loss = mean_loss(model, pool, data, index, device)
-    if selection == "loss":
-        return loss, loss
+SELECTION_RULES = ("loss", "tpr")
+CHECKPOINT_FORMAT = 2  # 2: every rule's kept state (a format-1 checkpoint is not resumed)
+
+
+def validation_metrics(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str) -> dict[str, float]:
+    """The mean loss and the TPR (users at the model's beta_train) on ``data[index]``."""
     predicted = predict(model, pool, data.queries[index], data.choices[index], device)
-    return -float((predicted == np.asarray(data.values[index])).all(axis=1).mean()), loss
+    return {"loss": mean_loss(model, pool, data, index, device),
+            "tpr": float((predicted == np.asarray(data.values[index])).all(axis=1).mean())}
+
+
+def selection_score(metrics: dict[str, float], rule: str) -> float:
+    """What ``training.selection: rule`` minimises: the loss, or -TPR."""
+    return metrics["loss"] if rule == "loss" else -metrics["tpr"]
 
 
 def mean_loss(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str, batch: int = 2048) -> float:
@@ -233,13 +259,12 @@ def train_one(
     eval_interval = max(1, round(t.eval_every * steps_per_epoch))
     max_steps = max(1, round(t.max_epochs * steps_per_epoch))
     sample = max(1, round(t.val_sample * len(val)))
-    state = {"step": 0, "best_val": math.inf, "best_state": None, "best_weights": None, "best_loss": math.inf, "bad": 0,
-             "history": [], "perm": None, "done": False, "running": 0.0}
+    state = {"step": 0, "kept": {}, "bad": 0, "history": [], "perm": None, "done": False, "running": 0.0}
     # a checkpoint resumes only the run that wrote it: same training config, grid point, seed and data
     # scheduling keys and the grid's other points (this one is ``point``) do not change this run
     identity = {k: v for k, v in dataclasses.asdict(t).items() if k not in (*SCHEDULING_KEYS, "batch_sizes", "learning_rates")}
     key = json.dumps([identity, dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(),
-                      list(head_sizes), architecture], sort_keys=True)
+                      list(head_sizes), architecture, CHECKPOINT_FORMAT], sort_keys=True)
     saved = load_checkpoint(checkpoint) if checkpoint.exists() else None
     if saved is not None and saved.get("key") == key:
         model.load_state_dict(saved["model"])
@@ -265,17 +290,21 @@ def train_one(
         state["running"] += float(loss.detach())
         if state["step"] % eval_interval == 0 or state["step"] >= max_steps:
             model.eval()
-            score, val_loss = validation_score(model, pool, val, np.sort(val_rng.choice(len(val), size=sample, replace=False)),
-                                               device, t.selection)
-            if score < state["best_val"]:
-                state.update(best_val=score, best_loss=val_loss, best_state=copy.deepcopy(model.state_dict()),
-                             best_weights=copy.deepcopy(weights.state_dict()), bad=0)
-            else:
-                state["bad"] += 1
-            record = {"step": state["step"], "epoch": state["step"] / steps_per_epoch,
-                      "train_loss": state["running"] / eval_interval, "val_loss": val_loss}
-            if t.selection == "tpr":
-                record["val_tpr"] = -score
+            metrics = validation_metrics(model, pool, val, np.sort(val_rng.choice(len(val), size=sample, replace=False)), device)
+            epoch = state["step"] / steps_per_epoch
+            # both rules keep their best state, so that notebook 05 can show what each picks; plain
+            # dicts in the checkpoint (a pickled class would tie it to this module's path)
+            for rule in SELECTION_RULES:
+                kept = state["kept"].get(rule)
+                if kept is None or selection_score(metrics, rule) < selection_score({"loss": kept["val_loss"], "tpr": kept["val_tpr"]}, rule):
+                    state["kept"][rule] = {"step": state["step"], "epoch": epoch, "val_loss": metrics["loss"], "val_tpr": metrics["tpr"],
+                                           "state": copy.deepcopy(model.state_dict()), "weights": copy.deepcopy(weights.state_dict())}
+                    if rule == t.selection:
+                        state["bad"] = 0
+                elif rule == t.selection:
+                    state["bad"] += 1
+            record = {"step": state["step"], "epoch": epoch, "train_loss": state["running"] / eval_interval,
+                      "val_loss": metrics["loss"], "val_tpr": metrics["tpr"]}
             state["history"].append(record)
             state["running"] = 0.0
             state["done"] = state["bad"] >= t.patience or state["step"] >= max_steps
@@ -284,8 +313,9 @@ def train_one(
                                "torch_rng": torch.get_rng_state(), "state": state})
             if on_evaluation is not None:
                 on_evaluation(record)
-    weights.load_state_dict(state["best_weights"])
-    return TrainResult(point, state["best_state"], state["best_loss"], state["history"], weights.alphas)
+    kept = {rule: KeptState(**values) for rule, values in state["kept"].items()}
+    weights.load_state_dict(kept[t.selection].weights)
+    return TrainResult(point, kept[t.selection].state, kept[t.selection].val_loss, state["history"], weights.alphas, kept)
 
 
 def grid(training: TrainingConfig) -> list[GridPoint]:

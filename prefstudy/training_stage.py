@@ -14,11 +14,23 @@ from .artifacts import load_npz
 from .config import StudyConfig, split_model_name
 from .dataset import load_choice_model, load_split
 from .evaluation import TestContext, evaluate, load_pmf
+from .metrics import correct
 from .model import PoolTensors, pool_tensors
 from .pool import TrajectoryPool
 from .posterior import exact_posterior, marginals
 from .preferences import PreferenceSpace
-from .train import Examples, TrainResult, build_model, grid, predict, train_one, validation_score
+from .train import (
+    SELECTION_RULES,
+    Examples,
+    TrainResult,
+    build_model,
+    grid,
+    predict,
+    selection_score,
+    train_one,
+    validation_metrics,
+)
+from .users import beta_label
 
 
 @dataclass(frozen=True)
@@ -81,10 +93,10 @@ def run_grid(
         model = build_model(config, space.head_sizes, tensors, spec.architecture)
         model.load_state_dict(result.best_state)
         model.eval()
-        score, full_loss = validation_score(model, tensors, val, np.arange(len(val)), "cpu", config.training.selection)
-        results.append((score, result))
-        rows.append({"batch_size": point.batch_size, "learning_rate": point.learning_rate, "val_loss": full_loss,
-                     "val_tpr": -score if config.training.selection == "tpr" else np.nan,
+        metrics = validation_metrics(model, tensors, val, np.arange(len(val)), "cpu")
+        results.append((selection_score(metrics, config.training.selection), result))
+        rows.append({"batch_size": point.batch_size, "learning_rate": point.learning_rate, "val_loss": metrics["loss"],
+                     "val_tpr": metrics["tpr"],
                      "evaluations": len(result.history), "steps": result.history[-1]["step"],
                      "epochs": round(result.history[-1]["epoch"], 3), "alphas": np.round(result.alphas, 3).tolist()})
     best = min(results, key=lambda r: r[0])[1]
@@ -92,12 +104,17 @@ def run_grid(
     return best, pd.DataFrame(rows), tensors, histories
 
 
+def _eval_model(config: StudyConfig, spec: ModelSpec, state: dict, tensors: PoolTensors, space: PreferenceSpace):
+    model = build_model(config, space.head_sizes, tensors, spec.architecture)
+    model.load_state_dict(state)
+    model.eval()
+    return model
+
+
 def evaluate_trained(config: StudyConfig, spec: ModelSpec, result: TrainResult, tensors: PoolTensors, context: TestContext, space: PreferenceSpace, draws: int) -> pd.DataFrame:
     """The selected model on the full test split at every beta_eval."""
-    model = build_model(config, space.head_sizes, tensors, spec.architecture)
-    model.load_state_dict(result.best_state)
-    model.eval()
     torch.set_num_threads(config.training.threads)
+    model = _eval_model(config, spec, result.best_state, tensors, space)
     rows = []
     queries = context.split.example_queries()
     for beta_eval in context.levels:
@@ -106,15 +123,42 @@ def evaluate_trained(config: StudyConfig, spec: ModelSpec, result: TrainResult, 
     return pd.DataFrame(rows)
 
 
+def selection_comparison(config: StudyConfig, spec: ModelSpec, result: TrainResult, evaluation: pd.DataFrame,
+                         tensors: PoolTensors, context: TestContext, space: PreferenceSpace) -> pd.DataFrame:
+    """What each selection rule kept in the selected grid point's run, and its test TPR.
+
+    One row per rule of :data:`SELECTION_RULES`: the step it kept, the validation loss and
+    TPR of that evaluation's sample, and the test TPR at every beta_eval (point estimates;
+    the selected rule's are ``evaluation``'s, a state kept at the same step shares them).
+    Early stopping followed the configured rule, so the other rule saw only those steps.
+    """
+    torch.set_num_threads(config.training.threads)
+    selected = result.kept[config.training.selection]
+    tpr = evaluation[evaluation.metric == "TPR"].set_index("beta_eval").estimate
+    true = np.asarray(context.split.example_preference, dtype=np.int64)
+    queries = context.split.example_queries()
+    rows = []
+    for rule in SELECTION_RULES:
+        kept = result.kept[rule]
+        if kept.step == selected.step:
+            test = tpr.to_dict()
+        else:
+            model = _eval_model(config, spec, kept.state, tensors, space)
+            test = {beta_label(b): float(correct(space.index_of(predict(model, tensors, queries, context.split.choices(b), "cpu")), true).mean())
+                    for b in context.levels}
+        rows.append({"model": spec.name, "rule": rule, "selected": rule == config.training.selection, "step": kept.step,
+                     "epoch": round(kept.epoch, 3), "val_loss": kept.val_loss, "val_tpr": kept.val_tpr,
+                     **{f"TPR {b}": test[b] for b in tpr.index}})
+    return pd.DataFrame(rows)
+
+
 def load_trained(config: StudyConfig, space: PreferenceSpace, tensors: PoolTensors, models_folder: Path, name: str):
     """Stage 05's selected model ``name`` in eval mode, or None when it was not trained."""
     path = Path(models_folder) / name / "best_model.pt"
     if not path.is_file():
         return None
-    model = build_model(config, space.head_sizes, tensors, ModelSpec.parse(name, config.training.architecture).architecture)
-    model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
-    model.eval()
-    return model
+    spec = ModelSpec.parse(name, config.training.architecture)
+    return _eval_model(config, spec, torch.load(path, map_location="cpu", weights_only=True), tensors, space)
 
 
 def peak_rss_mib() -> float:

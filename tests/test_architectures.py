@@ -110,7 +110,7 @@ def test_selection_by_tpr_keeps_the_best_tpr_state_and_its_loss_weights(tmp_path
     best = int(np.argmax(tprs))  # the first evaluation with the highest TPR is the one kept
     assert result.best_val_loss == pytest.approx(result.history[best]["val_loss"])
     saved = torch.load(tmp_path / "t.pt", weights_only=False)
-    kept = torch.exp(-saved["state"]["best_weights"]["log_variance"]).numpy()
+    kept = torch.exp(-saved["state"]["kept"]["tpr"]["weights"]["log_variance"]).numpy()
     np.testing.assert_allclose(result.alphas, kept)
     # weight decay acts on the network only: the log-variances' group has none
     assert [g["weight_decay"] for g in saved["optimizer"]["param_groups"]] == [0.5, 0.0]
@@ -128,3 +128,21 @@ def test_model_names_carry_their_architecture(tmp_path):
     path.write_text("training:\n  models: [compositonal_single_10]\n")
     with pytest.raises(ConfigError, match=r"bad.yaml: key 'training.models\[0\]'.*architecture one of concat, set, compositional"):
         load_config(path)
+
+
+def test_each_rule_keeps_its_best_state_in_the_same_run(tmp_path):
+    # patience beyond the run: both configurations train the same steps, so the state one
+    # keeps for the other rule is the state the other configuration selects
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    data, _ = tiny_examples()
+    by_loss = train_one(tiny_config(max_epochs=10.0, selection="loss"), GridPoint(16, 0.01), pool, data, data, HEADS,
+                        tmp_path / "l.pt", seed=0)
+    by_tpr = train_one(tiny_config(max_epochs=10.0, selection="tpr"), GridPoint(16, 0.01), pool, data, data, HEADS,
+                       tmp_path / "t.pt", seed=0)
+    history = by_loss.history
+    assert by_loss.kept["loss"].step == history[int(np.argmin([r["val_loss"] for r in history]))]["step"]
+    assert by_loss.kept["tpr"].step == history[int(np.argmax([r["val_tpr"] for r in history]))]["step"]
+    assert {rule: k.step for rule, k in by_loss.kept.items()} == {rule: k.step for rule, k in by_tpr.kept.items()}
+    for name, tensor in by_tpr.best_state.items():
+        torch.testing.assert_close(by_loss.kept["tpr"].state[name], tensor, rtol=0, atol=0)
+    assert by_loss.best_state is by_loss.kept["loss"].state
