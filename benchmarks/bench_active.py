@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from prefstudy.active import QueryPool, run_sessions, run_sessions_naive, session_users
-from prefstudy.users import ChoiceModel
+from prefstudy.data.users import ChoiceModel
+from prefstudy.evaluation.active import QueryPool, run_sessions, run_sessions_naive, session_users
 
 
 def paper_sized_pool(seed: int = 0) -> QueryPool:

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from prefstudy.config import load_config
-from prefstudy.dataset import build_dataset
-from prefstudy.preferences import preference_space
-from prefstudy.users import ChoiceModel
+from prefstudy.chain.config import load_config
+from prefstudy.data.dataset import build_dataset
+from prefstudy.data.users import ChoiceModel
+from prefstudy.planning.preferences import preference_space
 
 
 def measure(config, episode_index, costs):

@@ -9,10 +9,10 @@ and the ratio of parallel (planner.workers) to one worker, measured in the same 
 import sys
 import time
 
-from prefstudy.compile import planning_task, study_episodes
-from prefstudy.config import load_config
-from prefstudy.planner import SymKPlanner, solve_all
-from prefstudy.preferences import preference_space
+from prefstudy.chain.config import load_config
+from prefstudy.planning.compile import planning_task, study_episodes
+from prefstudy.planning.planner import SymKPlanner, solve_all
+from prefstudy.planning.preferences import preference_space
 
 
 class CountingSymK(SymKPlanner):

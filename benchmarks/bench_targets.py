@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from prefstudy.config import load_config
-from prefstudy.dataset import build_dataset, load_split
-from prefstudy.posterior import exact_posterior
-from prefstudy.preferences import preference_space
-from prefstudy.targets import group_ids, pmf_targets
-from prefstudy.users import ChoiceModel
+from prefstudy.chain.config import load_config
+from prefstudy.data.dataset import build_dataset, load_split
+from prefstudy.data.posterior import exact_posterior
+from prefstudy.data.targets import group_ids, pmf_targets
+from prefstudy.data.users import ChoiceModel
+from prefstudy.planning.preferences import preference_space
 
 
 def measure(config, costs, episode_index):

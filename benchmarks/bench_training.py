@@ -27,13 +27,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from prefstudy.config import load_config
-from prefstudy.model import head_losses, pool_tensors
-from prefstudy.notebook import open_study
-from prefstudy.pool import load_pool
-from prefstudy.preferences import preference_space
-from prefstudy.train import BatchPlan, build_model
-from prefstudy.training_stage import ModelSpec, split_examples
+from prefstudy.chain.config import load_config
+from prefstudy.chain.notebook import open_study
+from prefstudy.learning.model import head_losses, pool_tensors
+from prefstudy.learning.train import BatchPlan, build_model
+from prefstudy.learning.training_stage import ModelSpec, split_examples
+from prefstudy.planning.pool import load_pool
+from prefstudy.planning.preferences import preference_space
 
 HEADS = (3, 3, 3)
 

@@ -1,5 +1,5 @@
 import sys
 
-from .runner import main
+from .chain.runner import main
 
 sys.exit(main())

@@ -3,8 +3,15 @@
 import numpy as np
 import pytest
 
-from prefstudy.active import STRATEGIES, QueryPool, run_sessions, run_sessions_naive, session_users, step_metrics
-from prefstudy.users import ChoiceModel
+from prefstudy.data.users import ChoiceModel
+from prefstudy.evaluation.active import (
+    STRATEGIES,
+    QueryPool,
+    run_sessions,
+    run_sessions_naive,
+    session_users,
+    step_metrics,
+)
 
 CHOICE = ChoiceModel(0.1, 1.0)
 

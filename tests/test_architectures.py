@@ -5,17 +5,17 @@ import pytest
 import torch
 from test_training import HEADS, tiny_config, tiny_examples, tiny_pool
 
-from prefstudy.config import StudyConfig, load_config
-from prefstudy.model import (
+from prefstudy.chain.config import StudyConfig, load_config
+from prefstudy.data.posterior import exact_posterior, marginals
+from prefstudy.data.users import choice_probabilities, sample_choices
+from prefstudy.learning.model import (
     CompositionalPreferenceNet,
     SetPreferenceNet,
     choice_log_likelihood,
     pool_tensors,
 )
-from prefstudy.posterior import exact_posterior, marginals
-from prefstudy.preferences import cost_matrix, preference_space, value_index_table
-from prefstudy.train import GridPoint, build_model, train_one
-from prefstudy.users import choice_probabilities, sample_choices
+from prefstudy.learning.train import GridPoint, build_model, train_one
+from prefstudy.planning.preferences import cost_matrix, preference_space, value_index_table
 
 
 def true_feature_setup(beta, tau=0.1, seed=0):
@@ -55,7 +55,7 @@ def test_compositional_head_with_the_true_features_is_the_exact_posterior(beta):
 
 
 def _model_config(features):
-    from prefstudy.train import model_config
+    from prefstudy.learning.train import model_config
 
     return model_config(tiny_config(features=features).training)
 
@@ -117,8 +117,8 @@ def test_selection_by_tpr_keeps_the_best_tpr_state_and_its_loss_weights(tmp_path
 
 
 def test_model_names_carry_their_architecture(tmp_path):
-    from prefstudy.errors import ConfigError
-    from prefstudy.training_stage import ModelSpec
+    from prefstudy.chain.errors import ConfigError
+    from prefstudy.learning.training_stage import ModelSpec
 
     spec = ModelSpec.parse("compositional_noisy_distribution_0.5")
     assert (spec.architecture, spec.supervision, spec.beta) == ("compositional", "noisy_distribution", 0.5)

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-from prefstudy.calibration import calibration_sample, fit_kappa, paper_pr, pr_curves, pr_expectation
-from prefstudy.config import load_config
-from prefstudy.dataset import SPLITS, build_dataset, load_choice_model, load_split
-from prefstudy.model import head_losses
-from prefstudy.posterior import exact_posterior
-from prefstudy.preferences import preference_space
-from prefstudy.targets import group_ids, pmf_targets
-from prefstudy.users import NONE, ChoiceModel, choice_probabilities, sample_choices
+from prefstudy.chain.config import load_config
+from prefstudy.data.calibration import calibration_sample, fit_kappa, paper_pr, pr_curves, pr_expectation
+from prefstudy.data.dataset import SPLITS, build_dataset, load_choice_model, load_split
+from prefstudy.data.posterior import exact_posterior
+from prefstudy.data.targets import group_ids, pmf_targets
+from prefstudy.data.users import NONE, ChoiceModel, choice_probabilities, sample_choices
+from prefstudy.learning.model import head_losses
+from prefstudy.planning.preferences import preference_space
 
 # sha256 of the three splits and one exact posterior built by the code before kappa existed
 # (commit 3a2dcff), for the toy study below: kappa = 1 with tau = 0.1 must give the same bytes.

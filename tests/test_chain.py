@@ -4,11 +4,11 @@ import json
 
 import pytest
 
-from prefstudy.artifacts import read_manifest
-from prefstudy.config import load_config
-from prefstudy.errors import ArtifactError
-from prefstudy.runner import executed_name, publishable
-from prefstudy.stages import STAGES, Stage, is_fresh, variant_names
+from prefstudy.chain.artifacts import read_manifest
+from prefstudy.chain.config import load_config
+from prefstudy.chain.errors import ArtifactError
+from prefstudy.chain.runner import executed_name, publishable
+from prefstudy.chain.stages import STAGES, Stage, is_fresh, variant_names
 from tests.conftest import ROOT, run_chain
 
 
@@ -65,8 +65,8 @@ def test_trained_models_respect_the_bayes_ceiling(smoke_chain):
 
 
 def test_each_preferences_optimal_plan_is_the_pools_best_for_it(smoke_chain):
-    from prefstudy.pool import load_pool
-    from prefstudy.preferences import cost_matrix, preference_space
+    from prefstudy.planning.pool import load_pool
+    from prefstudy.planning.preferences import cost_matrix, preference_space
 
     tmp, _ = smoke_chain
     config = load_config(ROOT / "configs/smoke.yaml")

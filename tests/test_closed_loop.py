@@ -3,14 +3,21 @@
 import numpy as np
 import pytest
 
-from prefstudy import closed_loop
-from prefstudy.closed_loop import PlanBook, expected_cost_task, planner_objective, pool_argmin, regret, round_posterior
-from prefstudy.compile import planning_task, study_episodes, weighted_soft_goals
-from prefstudy.config import load_config
-from prefstudy.errors import PlanningError
-from prefstudy.planner import PlannerResult
-from prefstudy.pool import load_pool
-from prefstudy.preferences import preference_space
+from prefstudy.chain.config import load_config
+from prefstudy.chain.errors import PlanningError
+from prefstudy.evaluation import closed_loop
+from prefstudy.evaluation.closed_loop import (
+    PlanBook,
+    expected_cost_task,
+    planner_objective,
+    pool_argmin,
+    regret,
+    round_posterior,
+)
+from prefstudy.planning.compile import planning_task, study_episodes, weighted_soft_goals
+from prefstudy.planning.planner import PlannerResult
+from prefstudy.planning.pool import load_pool
+from prefstudy.planning.preferences import preference_space
 from tests.conftest import ROOT
 
 SMOKE = load_config(ROOT / "configs/smoke.yaml")

@@ -3,8 +3,8 @@ import sys
 
 import pytest
 
-from prefstudy.config import load_config
-from prefstudy.errors import ConfigError
+from prefstudy.chain.config import load_config
+from prefstudy.chain.errors import ConfigError
 from tests.conftest import ROOT
 
 
@@ -58,7 +58,7 @@ def test_cli_reports_one_line_without_traceback(write_config):
 def test_manifest_sections_keep_each_heads_value_order():
     import json
 
-    from prefstudy.config import StudyConfig
+    from prefstudy.chain.config import StudyConfig
 
     section = json.loads(json.dumps(StudyConfig(name="x").section("preferences"), sort_keys=True))
     assert [v for v, _ in section["receptacle_final_state"]["values"]] == ["closed", "open", "no_preference"]

@@ -15,11 +15,11 @@ import numpy as np
 import psutil
 import pytest
 
-from prefstudy.artifacts import read_manifest
-from prefstudy.config import load_config
-from prefstudy.planner import PlannerResult, _result_from_json, _result_to_json
-from prefstudy.runner import RUNS_ROOT, RunLock, executed_ok
-from prefstudy.stages import is_fresh
+from prefstudy.chain.artifacts import read_manifest
+from prefstudy.chain.config import load_config
+from prefstudy.chain.runner import RUNS_ROOT, RunLock, executed_ok
+from prefstudy.chain.stages import is_fresh
+from prefstudy.planning.planner import PlannerResult, _result_from_json, _result_to_json
 from tests.conftest import ROOT, run_chain
 
 SMOKE = ROOT / "configs/smoke.yaml"
@@ -148,8 +148,8 @@ def test_missing_figures_are_redrawn(chain):
 
 
 def test_damaged_artifacts_give_one_line_naming_the_file(chain):
-    from prefstudy.artifacts import load_npz
-    from prefstudy.errors import ArtifactError
+    from prefstudy.chain.artifacts import load_npz
+    from prefstudy.chain.errors import ArtifactError
 
     train = stage(chain, "03_simulated_users/train.npz")
     data = train.read_bytes()
@@ -209,7 +209,7 @@ def test_smaller_cases(chain, tmp_path):
     import os
     import stat
 
-    from prefstudy.artifacts import atomic_write_text
+    from prefstudy.chain.artifacts import atomic_write_text
 
     empty = run_chain(chain, "--from", "05", "--to", "03")
     assert empty.returncode == 2 and "--from 05 --to 03: the range is empty" in one_line(empty)
@@ -229,10 +229,10 @@ def _umask():
 
 
 def test_a_bad_notebook_parameter_value_names_the_parameter():
-    from prefstudy.config import StudyConfig
-    from prefstudy.domain_files import soft_goal_table
-    from prefstudy.errors import ConfigError
-    from prefstudy.kitchen import Episode
+    from prefstudy.chain.config import StudyConfig
+    from prefstudy.chain.errors import ConfigError
+    from prefstudy.planning.domain_files import soft_goal_table
+    from prefstudy.planning.kitchen import Episode
 
     with pytest.raises(ConfigError, match=r"notebook parameter 'example_preference': 99 is not a preference id; give 0 to 26"):
         soft_goal_table(StudyConfig(name="x"), Episode("e", ()), 99)

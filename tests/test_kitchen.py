@@ -1,7 +1,7 @@
 import pytest
 
-from prefstudy.errors import PlanningError, PrefstudyError
-from prefstudy.kitchen import (
+from prefstudy.chain.errors import PlanningError, PrefstudyError
+from prefstudy.planning.kitchen import (
     BOWL,
     FRIDGE,
     FRUIT,
@@ -16,7 +16,7 @@ from prefstudy.kitchen import (
     nav_cost,
     pddl_name,
 )
-from prefstudy.trajectory import replay
+from prefstudy.planning.trajectory import replay
 
 R = ROBOT
 CAB5 = "cab_push_point_5"

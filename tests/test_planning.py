@@ -4,21 +4,21 @@ from pathlib import Path
 
 import pytest
 
-from prefstudy.compile import planning_task, study_episodes
-from prefstudy.errors import PlanningError
-from prefstudy.features import trajectory_features
-from prefstudy.kitchen import Episode, habitat_solution
-from prefstudy.planner import SymKPlanner, _payload_hash, parse_plan, solve_all, task_hash
-from prefstudy.pool import assemble_pool, load_pool, plan_pool, save_pool
-from prefstudy.preferences import preference_space
-from prefstudy.trajectory import (
+from prefstudy.chain.errors import PlanningError
+from prefstudy.planning.compile import planning_task, study_episodes
+from prefstudy.planning.features import trajectory_features
+from prefstudy.planning.kitchen import Episode, habitat_solution
+from prefstudy.planning.planner import SymKPlanner, _payload_hash, parse_plan, solve_all, task_hash
+from prefstudy.planning.pool import assemble_pool, load_pool, plan_pool, save_pool
+from prefstudy.planning.preferences import preference_space
+from prefstudy.planning.trajectory import (
     ground_for_pddl,
     read_trajectory_json,
     replay,
     to_habitat_vocabulary,
     write_trajectory_json,
 )
-from prefstudy.validate import UPValidator
+from prefstudy.planning.validate import UPValidator
 
 
 def tasks_for(config):
@@ -163,9 +163,9 @@ def test_symk_optimal_cost_matches_fast_downward_astar(tiny_config, tmp_path):
 
 
 def test_compiled_costs_agree_with_the_feature_code_on_the_whole_space(write_config):
-    """The compilation (soft goals, end phase) and prefstudy.features are two implementations
+    """The compilation (soft goals, end phase) and prefstudy.planning.features are two implementations
     of the same costs: planner cost = path units + W * scale * sum_n (w_n f_n + |w_n|)."""
-    from prefstudy.config import load_config
+    from prefstudy.chain.config import load_config
 
     config = load_config(write_config("episodes:\n  initially_open: [[cab_push_point_6, fridge_push_point]]\n", "full"))
     space = preference_space(config)

@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prefstudy.artifacts import load_npz
-from prefstudy.dataset import load_choice_model
-from prefstudy.users import noise_free_choices
+from prefstudy.chain.artifacts import load_npz
+from prefstudy.data.dataset import load_choice_model
+from prefstudy.data.users import noise_free_choices
 from tests.conftest import ROOT
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -29,7 +29,7 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 from tests.test_browser import free_port  # noqa: E402
 
 PREFERENCE = 7  # the scripted participant's preference (noise-free)
-BUTTON = {0: "A", 1: "B", 2: "no preference"}  # prefstudy.users codes A, B, NONE
+BUTTON = {0: "A", 1: "B", 2: "no preference"}  # prefstudy.data.users codes A, B, NONE
 SCREENSHOT = ROOT / "figures/default/query_session.png"
 LOOK_S = 1.0  # the participant looks at each pair this long (the page ignores clicks in its first 0.6 s: repeats)
 

@@ -1,7 +1,7 @@
 import pandas as pd
 
-from prefstudy.claims import Cell, Claim, evaluate_claims, paper_claims, verdict
-from prefstudy.table import table1_cells, table1_latex, table1_markdown
+from prefstudy.evaluation.claims import Cell, Claim, evaluate_claims, paper_claims, verdict
+from prefstudy.evaluation.table import table1_cells, table1_latex, table1_markdown
 from tests.conftest import ROOT
 
 

@@ -6,8 +6,8 @@ import re
 import numpy as np
 import pytest
 
-from prefstudy.errors import ArtifactError
-from prefstudy.sessions import Session, load_sessions, read_session, save_session, session_path
+from prefstudy.chain.errors import ArtifactError
+from prefstudy.data.sessions import Session, load_sessions, read_session, save_session, session_path
 
 
 def session(session_id, answers, complete, stated=None):
@@ -31,7 +31,7 @@ def test_the_loader_gives_a_split_of_complete_sessions_and_names_incomplete_ones
     split = sessions.split
     assert sessions.incomplete == ("20261213T000000-00000002",) and len(sessions.sessions) == 3
     assert split.queries.shape == (2, 3, 2) and split.example_queries().tolist()[0] == [[1, 2], [3, 4], [5, 6]]
-    assert split.choices(None).tolist() == [[0, 1, 2], [1, 0, 0]]  # A, B, none codes of prefstudy.users
+    assert split.choices(None).tolist() == [[0, 1, 2], [1, 0, 0]]  # A, B, none codes of prefstudy.data.users
     assert split.example_preference.tolist() == [4, -1] and split.preferences.tolist() == [4]
     assert len(load_sessions(tmp_path / "none_yet", 3).split) == 0
 
@@ -56,10 +56,10 @@ def test_a_session_that_cannot_be_written_is_a_clear_error(tmp_path):
 
 
 def test_a_query_session_records_one_answer_per_query_and_resumes(tmp_path):
-    from prefstudy.active import QueryPool
-    from prefstudy.config import StudyConfig
-    from prefstudy.query_app import QuerySession
-    from prefstudy.users import ChoiceModel
+    from prefstudy.chain.config import StudyConfig
+    from prefstudy.data.query_app import QuerySession
+    from prefstudy.data.users import ChoiceModel
+    from prefstudy.evaluation.active import QueryPool
 
     costs = np.random.default_rng(0).normal(size=(12, 27))
     pairs = np.array([[i, i + 1] for i in range(11)])

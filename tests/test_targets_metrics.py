@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from prefstudy.baselines import perfectly_rational, uniform_chance
-from prefstudy.metrics import accepted_output_rate, bootstrap_interval, head_accuracy, true_positive_rate
-from prefstudy.posterior import exact_posterior, map_preference, marginals
-from prefstudy.targets import answer_codes, consistent_mask, group_ids, pmf_targets
-from prefstudy.users import A, B
+from prefstudy.data.baselines import perfectly_rational, uniform_chance
+from prefstudy.data.posterior import exact_posterior, map_preference, marginals
+from prefstudy.data.targets import answer_codes, consistent_mask, group_ids, pmf_targets
+from prefstudy.data.users import A, B
+from prefstudy.evaluation.metrics import accepted_output_rate, bootstrap_interval, head_accuracy, true_positive_rate
 
 # three preferences over two heads of two values: p0 = (0, 0), p1 = (0, 1), p2 = (1, 0)
 VALUES = np.array([[0, 0], [0, 1], [1, 0]])
@@ -73,7 +73,7 @@ def test_pr_aor_is_one_on_noise_free_data_and_tpr_never_exceeds_aor():
     sequence = np.repeat(np.arange(200), 27)
     true = np.tile(np.arange(27), 200)
     codes = answer_codes(queries, costs, 0.1)
-    from prefstudy.users import noise_free_choices
+    from prefstudy.data.users import noise_free_choices
 
     choices = noise_free_choices(costs[queries[sequence, :, 0], true[:, None]], costs[queries[sequence, :, 1], true[:, None]], 0.1)
     pr = perfectly_rational(consistent_mask(codes, sequence, choices), rng)

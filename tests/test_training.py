@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from prefstudy.config import DatasetConfig, StudyConfig, TrainingConfig
-from prefstudy.errors import ArtifactError
-from prefstudy.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode, habitat_solution
-from prefstudy.model import PreferenceNet, head_losses, pool_tensors
-from prefstudy.train import Examples, GridPoint, build_model, load_checkpoint, predict, train_one
-from prefstudy.trajectory import replay
+from prefstudy.chain.config import DatasetConfig, StudyConfig, TrainingConfig
+from prefstudy.chain.errors import ArtifactError
+from prefstudy.learning.model import PreferenceNet, head_losses, pool_tensors
+from prefstudy.learning.train import Examples, GridPoint, build_model, load_checkpoint, predict, train_one
+from prefstudy.planning.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode, habitat_solution
+from prefstudy.planning.trajectory import replay
 
 R = ROBOT
 HEADS = (3, 2)
@@ -167,7 +167,7 @@ def test_shared_first_layer_equals_the_current_forward_in_loss_and_gradients():
 
 
 def test_sampling_by_sequence_visits_every_example_once_in_whole_sequences(tmp_path):
-    from prefstudy.train import BatchPlan
+    from prefstudy.learning.train import BatchPlan
 
     data, _ = tiny_examples()
     sequence = np.repeat(np.arange(8), 4)  # 8 sequences of 4 examples

@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
 
-from prefstudy.config import load_config
-from prefstudy.dataset import (
+from prefstudy.chain.config import load_config
+from prefstudy.chain.errors import ArtifactError, ConfigError
+from prefstudy.data.dataset import (
     SPLITS,
     build_dataset,
     episode_pairs,
@@ -10,13 +11,12 @@ from prefstudy.dataset import (
     load_split,
     split_preferences,
 )
-from prefstudy.errors import ArtifactError, ConfigError
-from prefstudy.features import trajectory_features
-from prefstudy.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode
-from prefstudy.preferences import cost_matrix, preference_space
-from prefstudy.targets import answer_codes, consistent_set_sizes
-from prefstudy.trajectory import replay
-from prefstudy.users import NONE, A, B, ChoiceModel, choice_probabilities, noise_free_choices, sample_choices
+from prefstudy.data.targets import answer_codes, consistent_set_sizes
+from prefstudy.data.users import NONE, A, B, ChoiceModel, choice_probabilities, noise_free_choices, sample_choices
+from prefstudy.planning.features import trajectory_features
+from prefstudy.planning.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode
+from prefstudy.planning.preferences import cost_matrix, preference_space
+from prefstudy.planning.trajectory import replay
 from tests.conftest import ROOT
 
 R = ROBOT
@@ -153,7 +153,7 @@ def test_bad_user_and_dataset_config(write_config, text, message):
 
 
 def test_splits_are_memory_mapped_not_copied(tmp_path):
-    from prefstudy.artifacts import atomic_save_npz, load_npz
+    from prefstudy.chain.artifacts import atomic_save_npz, load_npz
 
     arrays = {"a": np.arange(24, dtype=np.int16).reshape(4, 6), "f": np.asfortranarray(np.ones((3, 2))),
               "empty": np.zeros((0, 3), dtype=np.float32)}

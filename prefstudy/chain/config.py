@@ -1,0 +1,388 @@
+"""Study configuration: YAML files loaded into typed, frozen dataclasses.
+
+Every key is checked: an unknown key, a wrong type or an out-of-range value raises
+:class:`~prefstudy.chain.errors.ConfigError` with one line naming the file, the key and what is
+allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..planning.features import FEATURES
+from ..planning.kitchen import RECEPTACLES
+from .errors import ConfigError
+
+
+def _range(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False, choices: tuple = ()) -> dict:
+    return {"lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
+
+
+@dataclass(frozen=True)
+class EpisodesConfig:
+    """Problem instances: ``count`` seeded random sets of initially open receptacles, or an
+    explicit list (``initially_open``, one list per episode)."""
+
+    count: int = field(default=4, metadata=_range(1, 32))
+    seed: int = field(default=0, metadata=_range(0))
+    initially_open: tuple[tuple[str, ...], ...] | None = None
+
+
+@dataclass(frozen=True)
+class SubPreferenceConfig:
+    """One sub-preference: the feature it weighs and the weight of each value."""
+
+    feature: str = field(metadata=_range(choices=tuple(FEATURES)))
+    values: dict[str, float] = field(default_factory=dict)
+
+
+def _default_preferences() -> dict[str, SubPreferenceConfig]:
+    return {
+        "receptacle_final_state": SubPreferenceConfig(
+            "receptacles_open", {"closed": 1.0, "open": -1.0, "no_preference": 0.0}
+        ),
+        "receptacles_operated": SubPreferenceConfig(
+            "receptacles_operated", {"fewer": 1.0, "more": -1.0, "no_preference": 0.0}
+        ),
+        "subtask_order": SubPreferenceConfig(
+            "fruit_before_bowl", {"bowl_first": 1.0, "fruit_first": -1.0, "no_preference": 0.0}
+        ),
+    }
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The planner and how its problems are weighted.
+
+    ``preference_weight`` converts one unit of preference cost into metres of travel; it is
+    large enough that plans are ordered by preference cost first, then by distance.
+    ``cost_scale`` is the planner's integer cost units per metre. Symbolic search walks the
+    cost layers one by one, so larger scales cost planning time.
+    """
+
+    name: str = field(default="symk", metadata=_range(choices=("symk",)))
+    top_k: int = field(default=4, metadata=_range(1, 1000))
+    timeout_s: float = field(default=60.0, metadata=_range(0, lo_open=True))
+    workers: int = field(default=2, metadata=_range(1, 64))
+    preference_weight: float = field(default=20.0, metadata=_range(0, lo_open=True))
+    cost_scale: int = field(default=2, metadata=_range(1, 100))
+
+
+@dataclass(frozen=True)
+class UsersConfig:
+    """Simulated users (:mod:`prefstudy.data.users`).
+
+    ``betas``: the noisy-rational levels (the paper's 10, 1, 0.5; the noise-free user is always
+    simulated too). ``tau``: the indifference margin in cost units (a noise-free user says "no
+    preference" when costs differ by at most tau). ``kappa``: the scale of the costs noisy users
+    see — the paper does not state it; ``fit`` (the default) fits it by least squares to the
+    paper's PR column (``prefstudy/data/reference/paper_pr_column.csv``) in stage 03, a number fixes
+    it (``1.0`` is the data before calibration existed). ``choice_model``: ``three_outcome``
+    (ours, with "no preference") or ``boltzmann_two`` (the paper's literal two-option model).
+    """
+
+    betas: tuple[float, ...] = (10.0, 1.0, 0.5)
+    tau: float = field(default=0.1, metadata=_range(0))
+    kappa: float | str = "fit"
+    choice_model: str = field(default="three_outcome", metadata=_range(choices=("three_outcome", "boltzmann_two")))
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """The dataset D: about ``examples`` examples (M) of ``queries`` queries (L) each.
+
+    ``split``: ``pairs_and_preferences`` (the paper: neither trajectory pairs nor user
+    preferences repeat across train/val/test) or ``pairs`` (every preference in every split).
+    ``replicates``: noisy replicates per (sequence, preference).
+    """
+
+    examples: int = field(default=30_000, metadata=_range(3, 100_000_000))
+    queries: int = field(default=10, metadata=_range(1, 30))
+    split: str = field(default="pairs_and_preferences", metadata=_range(choices=("pairs_and_preferences", "pairs")))
+    fractions: tuple[float, ...] = (0.6, 0.2, 0.2)
+    replicates: int = field(default=1, metadata=_range(1, 100))
+
+
+BETA_NAMES = ("none", "10", "1", "0.5")
+# training keys that schedule work but do not change what a model learns (not part of a stage's
+# or a checkpoint's identity)
+SCHEDULING_KEYS = ("models", "parallel")
+ARCHITECTURES = ("concat", "set", "compositional")
+SUPERVISIONS = ("single", "distribution", "noisy_distribution", "posterior")
+PAPER_MODELS = (
+    *(f"single_{b}" for b in BETA_NAMES),
+    *(f"distribution_{b}" for b in BETA_NAMES),
+    *(f"noisy_distribution_{b}" for b in BETA_NAMES[1:]),
+)
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Model architecture, the grid search and early stopping (paper Sec. IV-B, IV-C).
+
+    ``models``: which to train, named ``[<architecture>_]<supervision>_<beta_train>`` with
+    architecture ``concat`` (the paper's), ``set`` (order-invariant) or ``compositional`` (a
+    posterior over P from learned features, see :mod:`prefstudy.learning.model`; ``features`` is its d)
+    — a name without one takes ``architecture`` — and supervision
+    ``single`` (cross-entropy to V), ``distribution`` (KL to the noise-free PMF),
+    ``noisy_distribution`` (KL to the PMF of the noisy sequences) or ``posterior`` (KL to the
+    exact posterior's marginals, an option), and beta_train ``none``, ``10``, ``1``, ``0.5``
+    (any beta of ``users.betas``). ``sampling``: batches of independent ``examples`` (the
+    paper's) or of whole query ``sequences`` (every example of each drawn sequence; see
+    :class:`prefstudy.learning.train.BatchPlan`). Early stopping: ``patience`` successive evaluations without
+    a better validation score, one evaluation every ``eval_every`` of an epoch on a random
+    ``val_sample`` of the validation split; ``selection`` is that score and picks the grid
+    point: ``loss`` (the paper's) or ``tpr`` (validation TPR with users at the model's
+    beta_train). ``parallel`` models train at once, each on
+    ``threads`` CPU threads (or on ``device: cuda``).
+    """
+
+    models: tuple[str, ...] = PAPER_MODELS
+    architecture: str = field(default="concat", metadata=_range(choices=ARCHITECTURES))
+    features: int = field(default=8, metadata=_range(1, 4096))
+    selection: str = field(default="loss", metadata=_range(choices=("loss", "tpr")))
+    sampling: str = field(default="examples", metadata=_range(choices=("examples", "sequences")))
+    embedding: int = field(default=16, metadata=_range(1, 4096))
+    hidden: int = field(default=32, metadata=_range(1, 4096))
+    choice_embedding: int = field(default=8, metadata=_range(1, 4096))
+    mlp: int = field(default=64, metadata=_range(1, 65536))
+    with_state: bool = False
+    batch_sizes: tuple[int, ...] = (128,)
+    learning_rates: tuple[float, ...] = (3e-3,)
+    weight_decay: float = field(default=0.01, metadata=_range(0))
+    max_epochs: float = field(default=10.0, metadata=_range(0, lo_open=True))
+    patience: int = field(default=60, metadata=_range(1))
+    eval_every: float = field(default=0.05, metadata=_range(0, 1, lo_open=True))
+    val_sample: float = field(default=0.05, metadata=_range(0, 1, lo_open=True))
+    threads: int = field(default=1, metadata=_range(1, 64))
+    parallel: int = field(default=2, metadata=_range(1, 64))
+    device: str = field(default="cpu", metadata=_range(choices=("cpu", "cuda")))
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """A whole study. ``name`` is the config file's stem; artifacts go to ``data/<name>/``."""
+
+    name: str
+    seed: int = field(default=0, metadata=_range(0))
+    episodes: EpisodesConfig = field(default_factory=EpisodesConfig)
+    preferences: dict[str, SubPreferenceConfig] = field(default_factory=_default_preferences)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    users: UsersConfig = field(default_factory=UsersConfig)
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    training: TrainingConfig = field(default_factory=TrainingConfig)
+
+    def section(self, name: str) -> dict[str, Any]:
+        """A section as plain data (for manifests). Sub-preference values become a list of
+        [value, weight] pairs: manifests are written with sorted keys, and the order of the
+        values is each head's class order."""
+        plain = to_plain(getattr(self, name))
+        if name == "preferences":
+            plain = {k: {**v, "values": [[value, weight] for value, weight in v["values"].items()]} for k, v in plain.items()}
+        return plain
+
+
+def to_plain(value: Any) -> Any:
+    """Dataclasses, tuples and dicts as JSON-ready plain data."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: to_plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {k: to_plain(v) for k, v in value.items()}
+    if isinstance(value, (tuple, list)):
+        return [to_plain(v) for v in value]
+    return value
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin in (types.UnionType, typing.Union):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        return "a list"
+    if origin is dict:
+        return "a mapping"
+    if dataclasses.is_dataclass(tp):
+        return "a mapping"
+    return "null" if tp is type(None) else getattr(tp, "__name__", str(tp))
+
+
+def _convert(tp: Any, value: Any, key: str, file: str) -> Any:
+    def fail(what: str) -> typing.NoReturn:
+        raise ConfigError(f"{file}: key '{key}': {what}")
+
+    origin = typing.get_origin(tp)
+    if origin in (types.UnionType, typing.Union):
+        if value is None and type(None) in typing.get_args(tp):
+            return None
+        inner = [a for a in typing.get_args(tp) if a is not type(None)]
+        for option in inner[:-1]:
+            try:
+                return _convert(option, value, key, file)
+            except ConfigError:
+                continue
+        if len(inner) > 1 and not isinstance(value, (int, float, str)):
+            fail(f"expected {_type_name(tp)}, got {value!r}")
+        return _convert(inner[-1], value, key, file)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            fail(f"expected a mapping, got {value!r}")
+        return _build(tp, value, file, key + ".")
+    if origin is dict:
+        if not isinstance(value, dict):
+            fail(f"expected a mapping, got {value!r}")
+        _, vtype = typing.get_args(tp)
+        return {str(k): _convert(vtype, v, f"{key}.{k}", file) for k, v in value.items()}
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            fail(f"expected a list, got {value!r}")
+        (inner, *_rest) = typing.get_args(tp)
+        return tuple(_convert(inner, v, f"{key}[{i}]", file) for i, v in enumerate(value))
+    if tp is float and isinstance(value, (int, float)) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            fail(f"{value!r} is not a finite number")
+        return float(value)
+    if tp in (int, str, bool) and type(value) is tp:
+        return value
+    fail(f"expected {_type_name(tp)}, got {value!r}")
+
+
+def _check_range(spec: dict, value: Any, key: str, file: str) -> None:
+    if not spec or value is None:
+        return
+    lo, hi, choices = spec["lo"], spec["hi"], spec["choices"]
+    if choices and value not in choices:
+        raise ConfigError(f"{file}: key '{key}': {value!r} is not one of {', '.join(map(str, choices))}")
+    if lo is not None and (value <= lo if spec["lo_open"] else value < lo):
+        raise ConfigError(f"{file}: key '{key}': {value!r} must be {'>' if spec['lo_open'] else '>='} {lo}")
+    if hi is not None and value > hi:
+        raise ConfigError(f"{file}: key '{key}': {value!r} must be <= {hi}")
+
+
+def _build(cls: type, data: dict, file: str, prefix: str = "") -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in fields:
+            allowed = ", ".join(k for k in fields if not (k == "name" and cls is StudyConfig))
+            raise ConfigError(f"{file}: unknown key '{prefix}{key}'; allowed keys: {allowed}")
+    kwargs = {}
+    for name, f in fields.items():
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{file}: missing key '{prefix}{name}'")
+            continue
+        value = _convert(hints[name], data[name], prefix + name, file)
+        _check_range(dict(f.metadata), value, prefix + name, file)
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def _duplicate(values: tuple, key: str, file: str, same=lambda v: v) -> None:
+    seen: dict = {}
+    for i, v in enumerate(values):
+        if same(v) in seen:
+            raise ConfigError(f"{file}: key '{key}[{i}]': {v!r} repeats '{key}[{seen[same(v)]}]'; give each once")
+        seen[same(v)] = i
+
+
+def _validate(config: StudyConfig, file: str) -> None:
+    if not config.preferences:
+        raise ConfigError(f"{file}: key 'preferences': give at least one sub-preference")
+    if not config.training.models:
+        raise ConfigError(f"{file}: key 'training.models': give at least one model (the paper's: {', '.join(PAPER_MODELS)})")
+    _duplicate(config.training.models, "training.models", file,
+               lambda m: split_model_name(m, config.training.architecture))
+    _duplicate(config.users.betas, "users.betas", file, float)
+    for key in ("batch_sizes", "learning_rates"):
+        _duplicate(getattr(config.training, key), f"training.{key}", file)
+    for name, sub in config.preferences.items():
+        if not sub.values:
+            raise ConfigError(f"{file}: key 'preferences.{name}.values': give at least one value")
+        for value, weight in sub.values.items():
+            if not -1.0 <= weight <= 1.0:
+                raise ConfigError(f"{file}: key 'preferences.{name}.values.{value}': weight {weight} must lie in [-1, 1]")
+    kappa = config.users.kappa
+    if (isinstance(kappa, str) and kappa != "fit") or (isinstance(kappa, float) and not kappa > 0):
+        raise ConfigError(f"{file}: key 'users.kappa': {kappa!r} must be 'fit' or a number > 0")
+    for i, beta in enumerate(config.users.betas):
+        if not beta > 0:
+            raise ConfigError(f"{file}: key 'users.betas[{i}]': beta {beta} must be > 0 (the noise-free user is always included)")
+    fractions = config.dataset.fractions
+    if len(fractions) != 3 or any(f <= 0 for f in fractions) or abs(sum(fractions) - 1) > 1e-9:
+        raise ConfigError(f"{file}: key 'dataset.fractions': give three positive fractions (train, val, test) summing to 1")
+    betas = {f"{b:g}" for b in config.users.betas} | {"none"}
+    for i, model in enumerate(config.training.models):
+        _, supervision, beta = split_model_name(model, config.training.architecture)
+        if supervision not in SUPERVISIONS or beta not in betas or (supervision == "noisy_distribution" and beta == "none"):
+            raise ConfigError(
+                f"{file}: key 'training.models[{i}]': {model!r} is not [<architecture>_]<supervision>_<beta>; architecture one of "
+                f"{', '.join(ARCHITECTURES)}, supervision one of {', '.join(SUPERVISIONS)}, beta one of {', '.join(sorted(betas))} "
+                "(noisy_distribution needs a noisy beta)"
+            )
+    for key in ("batch_sizes", "learning_rates"):
+        values = getattr(config.training, key)
+        if not values or any(v <= 0 for v in values):
+            raise ConfigError(f"{file}: key 'training.{key}': give a non-empty list of positive values")
+    for i, subset in enumerate(config.episodes.initially_open or ()):
+        for r in subset:
+            if r not in RECEPTACLES:
+                raise ConfigError(
+                    f"{file}: key 'episodes.initially_open[{i}]': unknown receptacle {r!r}; allowed: {', '.join(RECEPTACLES)}"
+                )
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a key given twice in one mapping (PyYAML keeps the last)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: set = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(None, None, f"key '{key}' given twice", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
+def split_model_name(name: str, default_architecture: str = "concat") -> tuple[str, str, str]:
+    """``[<architecture>_]<supervision>_<beta>`` -> (architecture, supervision, beta name)."""
+    rest, _, beta = name.rpartition("_")
+    architecture, _, tail = rest.partition("_")
+    if architecture in ARCHITECTURES and tail:
+        return architecture, tail, beta
+    return default_architecture, rest, beta
+
+
+def load_config(path: str | Path) -> StudyConfig:
+    """Load and validate a study config.
+
+    Raises:
+        ConfigError: for a missing file, bad YAML, unknown keys, wrong types or ranges.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: config file not found; pass an existing file such as configs/smoke.yaml")
+    try:
+        data = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+        raise ConfigError(f"{path}: not valid YAML{where}: {problem}") from None
+    if data is None:
+        raise ConfigError(f"{path}: the file is empty; give at least one section (write '{{}}' for every default)")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of sections at the top level")
+    if "name" in data:
+        raise ConfigError(f"{path}: unknown key 'name'; the study's name is the file's stem ({path.stem})")
+    config = _build(StudyConfig, {**data, "name": path.stem}, str(path))
+    _validate(config, str(path))
+    return config

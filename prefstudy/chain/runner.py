@@ -1,0 +1,339 @@
+"""The chain runner: executes the numbered notebooks with papermill.
+
+``python -m prefstudy run --config configs/X.yaml [--from 03] [--to 05] [--force] [--publish]``
+``python -m prefstudy sweep --config configs/X.yaml [--address HEAD:6379] [same options]``: the
+same chain, with notebook 05's training runs as Ray tasks (``prefstudy.chain.sweep``).
+
+Executed copies go to ``runs/<config>/`` (at the project root); a stage whose artifacts are
+fresh is skipped, so an interrupted run resumes at the first missing or stale stage.
+
+Each notebook runs in a child process (``python -m prefstudy execute``) in its own session,
+so that Ctrl-C reaches the runner alone: it interrupts every kernel and planner of the run,
+waits a few seconds for them to clean up, kills what is left, and says what finished and how
+to resume. One run at a time holds a data folder (an OS lock on ``<data>/<config>/.run.lock``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import fcntl
+import functools
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from .artifacts import PROJECT_ROOT, atomic_write_text, data_root, figures_root
+from .config import load_config
+from .errors import PrefstudyError
+from .stages import STAGES, is_fresh, upstream_problem, variant_names
+
+NOTEBOOKS = PROJECT_ROOT / "notebooks"
+RUNS_ROOT = PROJECT_ROOT / "runs"
+KERNEL_START_TRIES = 3  # a kernel that dies before its first reply is started again
+STOP_GRACE_S = 4.0  # how long interrupted kernels get to clean up before they are killed
+
+
+def _select(start: str | None, stop: str | None) -> list:
+    numbers = [s.number for s in STAGES]
+    for flag, value in (("--from", start), ("--to", stop)):
+        if value is not None and value not in numbers:
+            raise PrefstudyError(f"{flag} {value}: no such stage; stages are {', '.join(numbers)}")
+    lo = numbers.index(start) if start else 0
+    hi = numbers.index(stop) if stop else len(numbers) - 1
+    if lo > hi:
+        raise PrefstudyError(f"--from {start} --to {stop}: the range is empty; --from must not come after --to")
+    return list(STAGES[lo : hi + 1])
+
+
+def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_s: int, extra: dict | None = None) -> None:
+    """Run one notebook with papermill (cwd: the project root)."""
+    import papermill
+    from papermill.exceptions import PapermillExecutionError
+
+    output.parent.mkdir(parents=True, exist_ok=True)
+    for attempt in range(KERNEL_START_TRIES):
+        try:
+            papermill.execute_notebook(
+                str(notebook), str(output), parameters={"config": str(config_path), **(extra or {})},
+                cwd=str(PROJECT_ROOT), kernel_name="python3", progress_bar=extra is None,
+                execution_timeout=cell_timeout_s, request_save_on_cell_execute=True,
+            )
+            return
+        except PapermillExecutionError as error:
+            raise PrefstudyError(
+                f"{notebook.name} failed in cell {error.exec_count}: {error.ename}: {error.evalue} (executed copy: {output})"
+            ) from None
+        except RuntimeError as error:
+            # kernels started at the same moment by several processes can race for a TCP port;
+            # the loser dies before its first reply and nothing of the notebook has run yet
+            if "Kernel died before replying to kernel_info" not in str(error) or attempt == KERNEL_START_TRIES - 1:
+                raise PrefstudyError(f"{notebook.name}: the kernel did not start ({error}) (executed copy: {output})") from None
+
+
+def publishable(notebook: dict) -> dict:
+    """A copy without papermill metadata, injected parameters or volatile metadata, with
+    execution counts renumbered 1, 2, ..."""
+    out = copy.deepcopy(notebook)
+    out["metadata"].pop("papermill", None)
+    cells = []
+    count = 0
+    for cell in out["cells"]:
+        if "injected-parameters" in cell.get("metadata", {}).get("tags", []):
+            continue
+        cell["metadata"].pop("papermill", None)
+        cell["metadata"].pop("execution", None)
+        if cell["cell_type"] == "code":
+            count += 1
+            cell["execution_count"] = count
+            for o in cell.get("outputs", []):
+                if "execution_count" in o:
+                    o["execution_count"] = count
+        cells.append(cell)
+    out["cells"] = cells
+    return out
+
+
+def executed_ok(path: Path) -> bool:
+    """An executed notebook that finished without an error (papermill marks failures)."""
+    try:
+        notebook = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    if notebook.get("metadata", {}).get("papermill", {}).get("exception"):
+        return False
+    return not any(o.get("output_type") == "error" for c in notebook.get("cells", []) for o in c.get("outputs", []))
+
+
+def executed_name(spec, variant: str | None) -> str:
+    return spec.notebook if variant is None else f"{spec.id}_{variant}.ipynb"
+
+
+def default_variant(spec) -> str | None:
+    """The model a variant notebook's own parameters cell names (what the committed copy shows)."""
+    if not spec.variants:
+        return None
+    cells = json.loads((NOTEBOOKS / spec.notebook).read_text())["cells"]
+    source = "".join(next(c for c in cells if "parameters" in c["metadata"].get("tags", []))["source"])
+    return source.split('model: str = "')[1].split('"')[0]
+
+
+def publish(runs_dir: Path, stages: list) -> None:
+    for spec in stages:
+        executed = runs_dir / executed_name(spec, default_variant(spec))
+        if not executed.is_file():
+            raise PrefstudyError(f"{executed}: no executed notebook to publish; run without --publish first")
+        if not executed_ok(executed):
+            raise PrefstudyError(f"{executed}: its execution failed; fix the error and run again before --publish")
+        data = publishable(json.loads(executed.read_text()))
+        atomic_write_text(NOTEBOOKS / spec.notebook, json.dumps(data, indent=1, ensure_ascii=False) + "\n")
+        print(f"published {NOTEBOOKS / spec.notebook}")
+
+
+class RunLock:
+    """An exclusive OS lock on one config's data folder, naming its holder's PID."""
+
+    def __init__(self, config_name: str, config_file: Path) -> None:
+        self.path = data_root() / config_name / ".run.lock"
+        self.config_file = config_file
+        self.handle = None
+
+    def __enter__(self) -> RunLock:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.handle = open(self.path, "a+")
+        try:
+            fcntl.flock(self.handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.handle.seek(0)
+            holder = self.handle.read().strip() or "unknown"
+            self.handle.close()
+            raise PrefstudyError(f"{self.path}: another run of {self.config_file} holds this data folder (PID {holder}); "
+                                 "wait for it to finish or stop it") from None
+        self.handle.seek(0)
+        self.handle.truncate()
+        self.handle.write(str(os.getpid()))
+        self.handle.flush()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.handle is not None:
+            fcntl.flock(self.handle, fcntl.LOCK_UN)
+            self.handle.close()
+
+
+class Child:
+    """One notebook executing in a child process (its own session)."""
+
+    def __init__(self, label: str, variant: str | None, args: list[str]) -> None:
+        self.label = label
+        self.variant = variant
+        self.log = tempfile.TemporaryFile(mode="w+")
+        self.started = time.perf_counter()
+        self.process = subprocess.Popen([sys.executable, "-m", "prefstudy", "execute", *args], cwd=PROJECT_ROOT,
+                                        stdout=subprocess.DEVNULL, stderr=self.log, start_new_session=True)
+
+    def error(self) -> str:
+        self.log.seek(0)
+        lines = [line[len("error: "):].strip() for line in self.log if line.startswith("error: ")]
+        return lines[-1] if lines else f"exited with status {self.process.returncode}"
+
+
+def _descendants(pid: int) -> list:
+    import psutil
+
+    try:
+        parent = psutil.Process(pid)
+        return [parent, *parent.children(recursive=True)]
+    except psutil.NoSuchProcess:
+        return []
+
+
+def stop_trees(pids: list[int]) -> None:
+    """Interrupt every process of these trees (kernels and planners included: the kernels run
+    their cleanup on KeyboardInterrupt), then kill whatever is left after a grace period."""
+    import psutil
+
+    processes = [p for pid in pids for p in _descendants(pid)]
+    for p in processes:
+        try:
+            p.send_signal(signal.SIGINT)
+        except psutil.NoSuchProcess:
+            pass
+    _, alive = psutil.wait_procs(processes, timeout=STOP_GRACE_S)
+    for p in alive:
+        try:
+            p.kill()
+        except psutil.NoSuchProcess:
+            pass
+    psutil.wait_procs(alive, timeout=2)
+
+
+def stop_children(children: list[Child]) -> None:
+    stop_trees([c.process.pid for c in children])
+    for c in children:
+        c.process.wait()
+
+
+def stale_variants(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int) -> list[tuple]:
+    """(label, variant, ``execute`` arguments) of each variant of a stage to run, after
+    checking that its upstream is intact; fresh ones are reported as skipped."""
+    todo = []
+    for variant in variant_names(config, spec):
+        label = spec.name if variant is None else f"{spec.name} {variant}"
+        output = runs_dir / executed_name(spec, variant)
+        if not force and is_fresh(config, spec.id, variant) and executed_ok(output):
+            print(f"[{spec.number}] {label}: up to date, skipped", flush=True)
+            continue
+        args = [str(NOTEBOOKS / spec.notebook), str(output), str(config_path), str(cell_timeout_s)]
+        todo.append((label, variant, args + ([variant] if variant else [])))
+    problem = upstream_problem(config, spec) if todo else None
+    if problem is not None:
+        raise PrefstudyError(problem)
+    return todo
+
+
+def missing_artifacts(config, spec) -> str:
+    return f"{spec.notebook}: finished without recording its artifacts ({data_root() / config.name / spec.id}/manifest.json)"
+
+
+def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int, done: list[str]) -> None:
+    """Run the stale variants of one stage, ``training.parallel`` at a time for models."""
+    todo = stale_variants(config, spec, config_path, runs_dir, force, cell_timeout_s)
+    workers = config.training.parallel if spec.variants else 1
+    running: list[Child] = []
+    failed: list[str] = []
+    try:
+        while todo or running:
+            while todo and len(running) < workers and not failed:
+                label, variant, args = todo.pop(0)
+                print(f"[{spec.number}] {label}: running {spec.notebook}", flush=True)
+                running.append(Child(label, variant, args))
+            time.sleep(0.1)
+            for child in [c for c in running if c.process.poll() is not None]:
+                running.remove(child)
+                if child.process.returncode == 0 and is_fresh(config, spec.id, child.variant):
+                    done.append(child.label)
+                    print(f"[{spec.number}] {child.label}: done in {time.perf_counter() - child.started:.1f} s", flush=True)
+                elif child.process.returncode == 0:
+                    failed.append(missing_artifacts(config, spec))
+                else:
+                    failed.append(child.error())
+            if failed and not running:
+                todo.clear()
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the cleanup short
+        stop_children(running)
+        raise
+    if failed:
+        raise PrefstudyError(failed[0] + (f" (and {len(failed) - 1} more failures)" if len(failed) > 1 else ""))
+
+
+def run_chain(config_path: Path, start: str | None, stop: str | None, force: bool, publish_after: bool,
+              runs_root: Path, cell_timeout_s: int, run_models=None) -> None:
+    """Run a range of the chain; ``run_models`` (same signature as ``_run_stage``) runs the
+    stage with one notebook per model instead (the Ray sweep)."""
+    config = load_config(config_path)
+    stages = _select(start, stop)
+    runs_dir = runs_root / config.name
+    # the notebooks run in the project root: hand them a path that holds there
+    resolved = Path(config_path).resolve()
+    config_path = resolved.relative_to(PROJECT_ROOT) if resolved.is_relative_to(PROJECT_ROOT) else resolved
+    done: list[str] = []
+    with RunLock(config.name, config_path):
+        try:
+            for spec in stages:
+                runner = run_models if spec.variants and run_models is not None else _run_stage
+                runner(config, spec, Path(config_path), runs_dir, force, cell_timeout_s, done)
+        except KeyboardInterrupt:
+            print(f"interrupted: {len(done)} notebook(s) finished this run ({', '.join(done) or 'none'}); "
+                  f"resume with: python -m prefstudy {'run' if run_models is None else 'sweep'} --config {config_path}", file=sys.stderr, flush=True)
+            raise SystemExit(130) from None
+    if publish_after:
+        publish(runs_dir, stages)
+    print(f"results: executed notebooks in {runs_dir}/, artifacts in {data_root() / config.name}/, "
+          f"figures in {figures_root() / config.name}/")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m prefstudy")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="execute the notebook chain with papermill")
+    sweep = sub.add_parser("sweep", help="the same, with the training runs as tasks of Ray (embedded, or a cluster)")
+    for parser_ in (run, sweep):
+        parser_.add_argument("--config", required=True, type=Path)
+        parser_.add_argument("--from", dest="start")
+        parser_.add_argument("--to", dest="stop")
+        parser_.add_argument("--force", action="store_true", help="rerun stages even when their artifacts are fresh")
+        parser_.add_argument("--publish", action="store_true", help="copy the executed notebooks back to notebooks/")
+        parser_.add_argument("--runs-dir", type=Path, default=RUNS_ROOT,
+                             help="where executed notebooks go (default: runs/ at the project root)")
+        parser_.add_argument("--cell-timeout", type=int, default=1800, help="seconds a notebook cell may run")
+    sweep.add_argument("--address", help="join this Ray cluster (e.g. HEAD:6379) instead of starting Ray on this machine")
+    execute = sub.add_parser("execute", help="(internal) execute one notebook; the runner's child process")
+    execute.add_argument("notebook", type=Path)
+    execute.add_argument("output", type=Path)
+    execute.add_argument("config", type=Path)
+    execute.add_argument("timeout", type=int)
+    execute.add_argument("model", nargs="?")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "execute":
+            execute_stage(args.notebook, args.output, args.config, args.timeout, None if args.model is None else {"model": args.model})
+        else:
+            run_models = None
+            if args.command == "sweep":
+                from .sweep import ray_stage
+
+                run_models = functools.partial(ray_stage, address=args.address)
+            run_chain(args.config, args.start, args.stop, args.force, args.publish, args.runs_dir, args.cell_timeout, run_models)
+    except PrefstudyError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return 0

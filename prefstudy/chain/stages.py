@@ -1,0 +1,264 @@
+"""The study's stages: one numbered notebook each, with the config sections and upstream
+stages it depends on."""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .artifacts import (
+    atomic_write_bytes,
+    atomic_write_text,
+    drawn_figures,
+    figures_root,
+    manifest_is_fresh,
+    manifest_problem,
+    read_manifest,
+    stage_dir,
+    write_manifest,
+)
+from .config import SCHEDULING_KEYS, StudyConfig
+from .errors import ArtifactError
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    """A stage: ``notebook`` under ``notebooks/``, the config ``sections`` it reads and the
+    ``upstream`` stages whose artifacts it reads."""
+
+    number: str
+    name: str
+    sections: tuple[str, ...]
+    upstream: tuple[str, ...]
+    variants: bool = False  # one run per model of ``training.models`` (papermill parameter ``model``)
+
+    @property
+    def id(self) -> str:
+        return f"{self.number}_{self.name}"
+
+    @property
+    def notebook(self) -> str:
+        return f"{self.id}.ipynb"
+
+
+STAGES: tuple[StageSpec, ...] = (
+    StageSpec("01", "pddl_domain", ("seed", "episodes", "preferences", "planner"), ()),
+    StageSpec("02", "trajectory_pool", ("planner",), ("01_pddl_domain",)),
+    StageSpec("03", "simulated_users", ("seed", "users", "dataset"), ("01_pddl_domain", "02_trajectory_pool")),
+    StageSpec("04", "targets_and_baselines", ("seed", "users"), ("03_simulated_users",)),
+    StageSpec("05", "train_model", ("seed", "users", "training"), ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines"), variants=True),
+    StageSpec("06", "results_table", ("seed",), ("04_targets_and_baselines", "05_train_model")),
+    StageSpec("07", "active_queries", ("seed", "users"), ("02_trajectory_pool", "03_simulated_users", "05_train_model")),
+    StageSpec("08", "closed_loop", ("seed", "users", "planner"),
+              ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines", "05_train_model")),
+)
+STAGE_BY_ID = {s.id: s for s in STAGES}
+
+
+def stage_spec(stage: str) -> StageSpec:
+    if stage not in STAGE_BY_ID:
+        raise ArtifactError(f"unknown stage {stage!r}; stages: {', '.join(STAGE_BY_ID)}")
+    return STAGE_BY_ID[stage]
+
+
+@functools.cache
+def code_hash() -> str:
+    """SHA-256 of the package's source: a code change makes every stage stale."""
+    digest = hashlib.sha256()
+    package = Path(__file__).resolve().parents[1]
+    for path in sorted(package.rglob("*.py")):
+        digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def notebook_hash(spec: StageSpec) -> str | None:
+    """SHA-256 of the notebook's cell sources (not its outputs, which publishing rewrites)."""
+    path = Path(__file__).resolve().parents[2] / "notebooks" / spec.notebook
+    if not path.is_file():
+        return None
+    cells = json.loads(path.read_text())["cells"]
+    return hashlib.sha256(json.dumps([c["source"] for c in cells]).encode()).hexdigest()
+
+
+def variant_names(config: StudyConfig, spec: StageSpec) -> tuple[str | None, ...]:
+    return tuple(config.training.models) if spec.variants else (None,)
+
+
+def _stage_key(spec: StageSpec, variant: str | None) -> str:
+    return spec.id if variant is None else f"{spec.id}/{variant}"
+
+
+def upstream_hash(config: StudyConfig, spec: StageSpec) -> str | None:
+    """Content hash of a finished stage whose files still match their manifest; None when it
+    has not finished, or when a file of it changed (so that every stage downstream is stale).
+
+    For a stage with variants: a hash over the variants that have finished (a table can be
+    drawn from the models trained so far), None when none has, or when one is damaged.
+    """
+    found = {}
+    for variant in variant_names(config, spec):
+        key = _stage_key(spec, variant)
+        if manifest_problem(config.name, key) is not None:
+            return None
+        manifest = read_manifest(config.name, key)
+        if manifest is not None:
+            found[str(variant)] = manifest["content_hash"]
+        elif not spec.variants:
+            return None
+    if not found:
+        return None
+    return found["None"] if not spec.variants else hashlib.sha256(json.dumps(found, sort_keys=True).encode()).hexdigest()
+
+
+def _identity_section(config: StudyConfig, name: str) -> Any:
+    section = config.section(name)
+    for key in SCHEDULING_KEYS if name == "training" else ():
+        section.pop(key, None)
+    return section
+
+
+@functools.cache
+def notebook_parameters(spec: StageSpec) -> dict[str, Any]:
+    """The defaults of the notebook's ``parameters`` cell (plain literals), by name."""
+    import ast
+
+    path = Path(__file__).resolve().parents[2] / "notebooks" / spec.notebook
+    cells = json.loads(path.read_text())["cells"]
+    cell = next(c for c in cells if "parameters" in c.get("metadata", {}).get("tags", []))
+    out = {}
+    for node in ast.parse("".join(cell["source"])).body:
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            out[node.target.id] = ast.literal_eval(node.value)
+        elif isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Name):
+            out[node.targets[0].id] = ast.literal_eval(node.value)
+    return out
+
+
+# Parameters that name the run rather than change it: the config (its content is in the
+# identity) and the model (the variant).
+RUN_PARAMETERS = ("config", "model")
+
+
+def identity_parameters(spec: StageSpec, given: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The effective notebook parameters that are part of the stage's identity."""
+    values = {**notebook_parameters(spec), **(given or {})}
+    return {k: v for k, v in values.items() if k not in RUN_PARAMETERS}
+
+
+def stage_inputs(config: StudyConfig, spec: StageSpec, variant: str | None = None,
+                 parameters: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What a stage is produced from: its config sections (less scheduling keys), its upstream
+    content hashes, the package's code, the notebook's cells and its effective parameters."""
+    from .. import __version__
+
+    upstream = {name: upstream_hash(config, STAGE_BY_ID[name]) for name in spec.upstream}
+    return {
+        "config": {s: _identity_section(config, s) for s in spec.sections},
+        "parameters": identity_parameters(spec, parameters),
+        "upstream": upstream,
+        "package_version": __version__,
+        "code": code_hash(),
+        "notebook": notebook_hash(spec),
+        "variant": variant,
+    }
+
+
+def input_hash(inputs: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()
+
+
+def upstream_problem(config: StudyConfig, spec: StageSpec) -> str | None:
+    """One line naming an upstream file that no longer matches its manifest (edited,
+    truncated, deleted) and the command that rebuilds it; None when every upstream file that
+    exists is intact."""
+    for name in spec.upstream:
+        upstream = STAGE_BY_ID[name]
+        for variant in variant_names(config, upstream):
+            problem = manifest_problem(config.name, _stage_key(upstream, variant))
+            if problem is not None:
+                return f"{problem}; rebuild it: python -m prefstudy run --config configs/{config.name}.yaml --from {name[:2]}"
+    return None
+
+
+def is_fresh(config: StudyConfig, stage: str, variant: str | None = None) -> bool:
+    spec = stage_spec(stage)
+    return manifest_is_fresh(config.name, _stage_key(spec, variant), input_hash(stage_inputs(config, spec, variant)))
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A running stage: where its artifacts go and how it records them."""
+
+    config: StudyConfig
+    spec: StageSpec
+    variant: str | None = None
+
+    parameters: dict[str, Any] | None = None
+
+    @classmethod
+    def open(cls, config: StudyConfig, stage: str, variant: str | None = None, parameters: dict[str, Any] | None = None) -> Stage:
+        """Start ``stage``; its upstream stages must have finished, and their files must still
+        match their manifests (a stage never reads an edited or damaged artifact).
+
+        Raises:
+            ArtifactError: naming the missing or changed upstream file and how to rebuild it.
+        """
+        spec = stage_spec(stage)
+        problem = upstream_problem(config, spec)
+        if problem is not None:
+            raise ArtifactError(problem)
+        for name in spec.upstream:
+            upstream = STAGE_BY_ID[name]
+            if upstream_hash(config, upstream) is None:
+                raise ArtifactError(
+                    f"{stage_dir(config.name, name)}/manifest.json: missing; run stage {name} first "
+                    f"(python -m prefstudy run --config configs/{config.name}.yaml --to {name[:2]})"
+                )
+        if spec.variants and variant not in config.training.models:
+            raise ArtifactError(f"stage {stage}: model {variant!r} is not in training.models of configs/{config.name}.yaml")
+        stage_dir(config.name, _stage_key(spec, variant)).mkdir(parents=True, exist_ok=True)
+        if parameters is None:
+            from .notebook import current_parameters
+
+            parameters = current_parameters()
+        return cls(config, spec, variant, parameters)
+
+    @property
+    def folder(self) -> Path:
+        return stage_dir(self.config.name, _stage_key(self.spec, self.variant))
+
+    def path(self, name: str) -> Path:
+        return self.folder / name
+
+    def upstream_path(self, stage: str, name: str) -> Path:
+        path = stage_dir(self.config.name, stage) / name
+        if not path.is_file():
+            raise ArtifactError(f"{path}: artifact missing; rerun stage {stage}")
+        return path
+
+    def write_csv(self, name: str, frame: Any, **options: Any) -> Path:
+        """Write a DataFrame as ``name`` in the stage's folder, atomically."""
+        atomic_write_text(self.path(name), frame.to_csv(**options))
+        return self.path(name)
+
+    def write_torch(self, name: str, value: Any) -> Path:
+        """``torch.save`` into the stage's folder, atomically."""
+        import io
+
+        import torch
+
+        buffer = io.BytesIO()
+        torch.save(value, buffer)
+        atomic_write_bytes(self.path(name), buffer.getvalue())
+        return self.path(name)
+
+    def finish(self, files: list[str], summary: dict[str, Any]) -> dict[str, Any]:
+        """Write the manifest (after every artifact is in place), with the figures this
+        kernel drew for the config."""
+        inputs = stage_inputs(self.config, self.spec, self.variant, self.parameters)
+        mine = [f for f in drawn_figures() if f.resolve().is_relative_to((figures_root() / self.config.name).resolve())]
+        return write_manifest(self.config.name, _stage_key(self.spec, self.variant), input_hash(inputs), inputs, files, summary, mine)

@@ -1,0 +1,179 @@
+"""Query sessions with people (notebook 09): the session file, and sessions as a dataset split.
+
+A session is saved atomically to ``data/<config>/sessions/<session-id>.json`` after every
+answer, so a closed or crashed page keeps every answer given; a session without all its
+queries answered is marked incomplete. :func:`load_sessions` turns a folder of them into a
+:class:`prefstudy.data.dataset.DatasetSplit`, so TPR, AOR and the posterior run on real answers
+with the code that evaluates simulated ones.
+
+File format (``"format": 1``)::
+
+    {"format": 1, "session_id": "...", "config": "default", "config_sha256": "...",
+     "package_version": "...", "assumed_beta": 10.0 | null, "strategy": "random",
+     "episode": 0, "queries_total": 10, "started_at": "ISO 8601", "complete": false,
+     "stated_preference": null | int,
+     "answers": [{"query": 1, "pair": [a, b], "answer": "A" | "B" | "none",
+                  "asked_at": "...", "answered_at": "...",
+                  "shown": {"exact_posterior_map": p, "model": "..." | null, "model_map": p | null}}]}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..chain.artifacts import atomic_write_text
+from ..chain.errors import ArtifactError
+from .users import NONE, A, B
+
+SESSION_FORMAT = 1
+ANSWER_CODES = {"A": A, "B": B, "none": NONE}
+
+
+def now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+@dataclass
+class Session:
+    """One participant's session (mutable: it grows by one answer per query)."""
+
+    session_id: str
+    config: str
+    config_sha256: str
+    package_version: str
+    assumed_beta: float | None
+    strategy: str
+    episode: int
+    queries_total: int
+    started_at: str
+    answers: list[dict] = field(default_factory=list)
+    complete: bool = False
+    stated_preference: int | None = None
+
+    def to_json(self) -> str:
+        return json.dumps({"format": SESSION_FORMAT, **dataclasses.asdict(self)}, indent=1)
+
+
+def new_session_id(rng: np.random.Generator) -> str:
+    """A sortable, unique name: the UTC start time and 8 random hex digits."""
+    return datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S") + f"-{int(rng.integers(0, 2**32)):08x}"
+
+
+def session_path(folder: Path, session_id: str) -> Path:
+    if not session_id or any(c not in "0123456789abcdefABCDEFT-" for c in session_id):
+        raise ArtifactError(f"session id {session_id!r}: not a session id (digits, T, - and hex letters only)")
+    return Path(folder) / f"{session_id}.json"
+
+
+def save_session(folder: Path, session: Session) -> Path:
+    """Write the session atomically; a failure is an :class:`ArtifactError` naming the file."""
+    path = session_path(folder, session.session_id)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, session.to_json() + "\n")
+    except OSError as error:
+        raise ArtifactError(f"{path}: the session cannot be saved ({error.strerror or error}); "
+                            "check that the folder exists and is writable") from None
+    return path
+
+
+def read_session(path: Path) -> Session:
+    """Read and check one session file.
+
+    Raises:
+        ArtifactError: naming the file and the key that is missing or wrong.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise ArtifactError(f"{path}: not a readable session file ({type(error).__name__}); delete or restore it") from None
+    if not isinstance(data, dict) or data.get("format") != SESSION_FORMAT:
+        raise ArtifactError(f"{path}: key 'format': expected {SESSION_FORMAT}")
+    names = {f.name for f in dataclasses.fields(Session)}
+    missing = sorted(names - set(data) - {"answers", "complete", "stated_preference"})
+    if missing:
+        raise ArtifactError(f"{path}: missing key '{missing[0]}'")
+    for k, answer in enumerate(data.get("answers", [])):
+        if answer.get("answer") not in ANSWER_CODES or len(answer.get("pair", ())) != 2:
+            raise ArtifactError(f"{path}: key 'answers[{k}]': needs 'pair' [a, b] and 'answer' A, B or none")
+    return Session(**{k: v for k, v in data.items() if k in names})
+
+
+@dataclass(frozen=True)
+class SessionSet:
+    """A folder of sessions.
+
+    Attributes:
+        split: the complete sessions as a dataset split: ``queries`` (S, L, 2), one example per
+            session, the answers as ``choices_none`` (real answers take the noise-free slot),
+            ``example_preference`` the stated preference or -1.
+        sessions: every session read, complete or not.
+        complete: the sessions of the split, in its order.
+        incomplete: ids of the sessions that stopped before their last query.
+    """
+
+    split: object
+    sessions: tuple[Session, ...]
+    complete: tuple[Session, ...]
+    incomplete: tuple[str, ...]
+
+
+def load_sessions(folder: Path, queries: int) -> SessionSet:
+    """Every ``*.json`` session of ``folder``; the complete ones with ``queries`` answers form the split."""
+    from .dataset import DatasetSplit
+
+    paths = sorted(Path(folder).glob("*.json")) if Path(folder).is_dir() else []
+    sessions = tuple(read_session(p) for p in paths)
+    complete = [s for s in sessions if s.complete and len(s.answers) == queries]
+    pairs = np.array([[a["pair"] for a in s.answers] for s in complete], dtype=np.int64).reshape(len(complete), queries, 2)
+    choices = np.array([[ANSWER_CODES[a["answer"]] for a in s.answers] for s in complete], dtype=np.int8).reshape(len(complete), queries)
+    stated = np.array([-1 if s.stated_preference is None else s.stated_preference for s in complete], dtype=np.int64)
+    arrays = {"preferences": np.unique(stated[stated >= 0]), "queries": pairs, "example_sequence": np.arange(len(complete)),
+              "example_preference": stated, "choices_none": choices}
+    return SessionSet(DatasetSplit("sessions", arrays), sessions, tuple(complete),
+                      tuple(s.session_id for s in sessions if not s.complete))
+
+
+def evaluate_sessions(config, dataset_folder: Path, folder: Path, draws: int = 1000):
+    """TPR and AOR of the exact posterior's MAP (at each session's assumed beta) on the saved
+    sessions with a stated preference, and the counts of sessions.
+
+    Returns:
+        (counts, rows): a dict of how many sessions there are, complete, incomplete and with a
+        stated preference; evaluation rows as notebook 04's (None when no session can be scored).
+    """
+    from ..chain.artifacts import load_npz
+    from ..evaluation.scoring import TestContext, evaluate
+    from ..planning.preferences import preference_space
+    from .dataset import DatasetSplit, load_choice_model
+    from .posterior import exact_posterior, map_preference
+    from .targets import answer_codes
+
+    found = load_sessions(folder, config.dataset.queries)
+    split = found.split
+    stated = np.asarray(split.example_preference) >= 0
+    counts = {"sessions": len(found.sessions), "complete": len(split), "incomplete": len(found.incomplete),
+              "with a stated preference": int(stated.sum())}
+    if not stated.any():
+        return counts, None
+    space = preference_space(config)
+    costs = np.asarray(load_npz(Path(dataset_folder) / "costs.npz")["costs"])
+    choice = load_choice_model(dataset_folder)
+    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 10]))
+    predicted = np.array([map_preference(exact_posterior(np.asarray(split.queries)[[k]], np.zeros(1, np.int64),
+                                                         np.asarray(split.choices(None))[[k]], costs, s.assumed_beta, choice), rng)[0]
+                          for k, s in enumerate(found.complete)])
+    scored = DatasetSplit("sessions", {**split.arrays, "example_sequence": np.flatnonzero(stated),
+                                       "example_preference": np.asarray(split.example_preference)[stated],
+                                       "choices_none": np.asarray(split.choices(None))[stated]})
+    context = TestContext(scored, costs, answer_codes(np.asarray(split.queries), costs, choice.tau),
+                          np.zeros(space.size, bool), space, config, choice, np.zeros(0, np.int64))
+    return counts, pd.DataFrame(evaluate(context, predicted[stated], None, "exact posterior (people)", config.seed, draws))

@@ -1,0 +1,323 @@
+"""Active query selection (notebook 07): fewer questions for the same preference.
+
+A session is one simulated user (a true preference, an episode, a beta) answering up to L
+queries. Each next query is a pair of the **test** split's trajectory pairs of the user's
+episode that has not been asked yet, chosen by a strategy from the exact posterior over P at
+an *assumed* beta:
+
+* ``random`` — the paper's;
+* ``information_gain`` — the mutual information between the answer and the preference,
+  H(answer) - E_p[H(answer | p)] (the expected reduction in the posterior's entropy);
+* ``volume_removal`` — APReL's expected removed posterior mass, sum_o P(o) (1 - P(o));
+* ``disagreement`` — the answer distribution's entropy H(answer) alone (a cheap comparator).
+
+The answer probabilities of every (pair, preference, outcome) are computed once; a selection
+step for all sessions of an episode is a matrix product of their posteriors with that table,
+never a Python loop over sessions (:func:`run_sessions`; :func:`run_sessions_naive` is the
+per-session reference for the benchmark and tests).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..data.posterior import map_preference
+from ..data.users import A, B, ChoiceModel, choices_from_uniforms, noise_free_choices
+
+STRATEGIES = ("random", "information_gain", "volume_removal", "disagreement")
+
+
+@dataclass(frozen=True)
+class QueryPool:
+    """The candidate queries.
+
+    Attributes:
+        pairs: shape (Q, 2), trajectory ids (a, b) of the test split's pairs.
+        episode: shape (Q,), each pair's episode.
+        costs: shape (T, |P|), every trajectory's cost under every preference.
+    """
+
+    pairs: np.ndarray
+    episode: np.ndarray
+    costs: np.ndarray
+
+    def likelihood(self, choice: ChoiceModel, beta: float | None) -> np.ndarray:
+        """P(outcome | pair, preference): shape (Q, |P|, 3)."""
+        return choice.probabilities(self.costs[self.pairs[:, 0]], self.costs[self.pairs[:, 1]], beta)
+
+    def clean_answers(self, tau: float) -> np.ndarray:
+        """The noise-free answers of every preference to every pair, shape (Q, |P|), int8."""
+        return noise_free_choices(self.costs[self.pairs[:, 0]], self.costs[self.pairs[:, 1]], tau)
+
+
+@dataclass(frozen=True)
+class Sessions:
+    """What the sessions asked and were answered, and the posterior's MAP after each query.
+
+    Attributes:
+        true: shape (S,), the true preferences. episode: shape (S,).
+        asked: shape (S, L), the pair index asked at each step (into :attr:`QueryPool.pairs`).
+        answers: shape (S, L), the answers (codes of :mod:`prefstudy.data.users`).
+        map_pref: shape (S, L), the posterior's MAP after l + 1 queries.
+        posterior: shape (S, |P|), the final posterior.
+    """
+
+    true: np.ndarray
+    episode: np.ndarray
+    asked: np.ndarray
+    answers: np.ndarray
+    map_pref: np.ndarray
+    posterior: np.ndarray
+
+
+def _entropy(p: np.ndarray, axis: int = -1) -> np.ndarray:
+    return -(np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0)).sum(axis=axis)
+
+
+def scores(strategy: str, posterior: np.ndarray, likelihood: np.ndarray, outcome_entropy: np.ndarray) -> np.ndarray:
+    """Each candidate's score for each session (higher is better).
+
+    Args:
+        posterior: shape (S, |P|). likelihood: shape (C, |P|, 3), P(o | candidate, p).
+        outcome_entropy: shape (C, |P|), H(o | candidate, p).
+
+    Returns:
+        Shape (S, C).
+    """
+    c, p, _ = likelihood.shape
+    predictive = (posterior @ likelihood.transpose(1, 0, 2).reshape(p, c * 3)).reshape(len(posterior), c, 3)
+    if strategy == "information_gain":
+        return _entropy(predictive) - posterior @ outcome_entropy.T
+    if strategy == "volume_removal":
+        return (predictive * (1.0 - predictive)).sum(axis=2)
+    if strategy == "disagreement":
+        return _entropy(predictive)
+    raise ValueError(f"unknown strategy {strategy!r}; strategies: {', '.join(STRATEGIES)}")
+
+
+def _normalise(log_post: np.ndarray) -> np.ndarray:
+    post = np.exp(log_post - log_post.max(axis=1, keepdims=True))
+    return post / post.sum(axis=1, keepdims=True)
+
+
+def session_users(true_preferences: np.ndarray, episodes: np.ndarray, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` sessions: every preference of ``true_preferences`` equally often, each in a
+    random episode. Returns (true (S,), episode (S,))."""
+    true = np.resize(np.asarray(true_preferences), count)
+    return true, rng.choice(np.asarray(episodes), size=count)
+
+
+def run_sessions(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strategy: str, queries: int,
+                 user: np.ndarray, assumed: np.ndarray, seed: int) -> Sessions:
+    """Simulate sessions, vectorised over the sessions of each episode.
+
+    Args:
+        true, episode: shape (S,), from :func:`session_users`.
+        strategy: one of :data:`STRATEGIES`.
+        queries: L, the number of queries per session.
+        user: shape (Q, |P|, 3), the users' answer probabilities (their true beta).
+        assumed: shape (Q, |P|, 3), the likelihood at the assumed beta (selection and posterior).
+        seed: the sessions' random streams (answers, random selection, MAP ties).
+    """
+    n_pref = assumed.shape[1]
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 7, STRATEGIES.index(strategy)]))
+    uniforms = rng.random((len(true), queries))  # the users' answer noise, drawn first from this strategy's stream
+    log_lik = np.log(np.maximum(assumed, 1e-300))
+    outcome_entropy = _entropy(assumed)
+    asked = np.zeros((len(true), queries), np.int64)
+    answers = np.zeros((len(true), queries), np.int8)
+    map_pref = np.zeros((len(true), queries), np.int64)
+    final = np.zeros((len(true), n_pref))
+    for e in np.unique(episode):
+        members = np.flatnonzero(episode == e)
+        candidates = np.flatnonzero(pool.episode == e)
+        if len(candidates) < queries:
+            raise ValueError(f"episode {e} has {len(candidates)} test pairs, fewer than the {queries} queries")
+        log_post = np.zeros((len(members), n_pref))
+        available = np.ones((len(members), len(candidates)), bool)
+        for step in range(queries):
+            if strategy == "random":
+                score = rng.random((len(members), len(candidates)))
+            else:
+                score = scores(strategy, _normalise(log_post), assumed[candidates], outcome_entropy[candidates])
+            pick = np.argmax(np.where(available, score, -np.inf), axis=1)  # never a pair already asked
+            available[np.arange(len(members)), pick] = False
+            pair = candidates[pick]
+            answer = choices_from_uniforms(user[pair, true[members]], uniforms[members, step])
+            log_post += np.take_along_axis(log_lik[pair], answer.astype(np.int64)[:, None, None], axis=2)[..., 0]
+            post = _normalise(np.where(np.isfinite(log_post), log_post, -1e300))
+            asked[members, step] = pair
+            answers[members, step] = answer
+            map_pref[members, step] = map_preference(post, rng)
+        final[members] = post
+    return Sessions(true, episode, asked, answers, map_pref, final)
+
+
+def run_sessions_naive(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strategy: str, queries: int,
+                       user: np.ndarray, assumed: np.ndarray, seed: int) -> np.ndarray:
+    """The same selection, one session at a time (the benchmark's baseline). Returns ``asked``
+    of shape (S, L) for the sessions, with the answers drawn from the same uniforms."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 7, STRATEGIES.index(strategy)]))
+    uniforms = rng.random((len(true), queries))
+    log_lik = np.log(np.maximum(assumed, 1e-300))
+    outcome_entropy = _entropy(assumed)
+    asked = np.zeros((len(true), queries), np.int64)
+    for s in range(len(true)):
+        candidates = list(np.flatnonzero(pool.episode == episode[s]))
+        log_post = np.zeros(assumed.shape[1])
+        for step in range(queries):
+            score = scores(strategy, _normalise(log_post[None]), assumed[candidates], outcome_entropy[candidates])[0]
+            pair = candidates.pop(int(np.argmax(score)))
+            answer = int(choices_from_uniforms(user[pair, true[s]][None], uniforms[s, step : step + 1])[0])
+            log_post = log_post + log_lik[pair, :, answer]
+            asked[s, step] = pair
+    return asked
+
+
+def step_metrics(sessions: Sessions, clean: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-session hits after each query.
+
+    Args:
+        clean: shape (Q, |P|), noise-free answers (:meth:`QueryPool.clean_answers`).
+
+    Returns:
+        ``TPR`` and ``AOR``, each of shape (S, L), 0/1: AOR counts the MAP accepted when its
+        noise-free answers to the pairs asked so far equal the true preference's.
+    """
+    tpr = sessions.map_pref == sessions.true[:, None]
+    mine = clean[sessions.asked[:, :, None], sessions.map_pref[:, None, :]]  # (S, L asked, L steps)
+    theirs = clean[sessions.asked, sessions.true[:, None]][:, :, None]
+    upto = np.tri(sessions.asked.shape[1], dtype=bool).T[None]  # query q counts at steps >= q
+    aor = ((mine == theirs) | ~upto).all(axis=1)
+    return {"TPR": tpr.astype(np.float64), "AOR": aor.astype(np.float64)}
+
+
+def curve(hits: np.ndarray, rng: np.random.Generator, draws: int = 200) -> np.ndarray:
+    """Mean over sessions after each query with a 95% bootstrap band over sessions.
+
+    Args:
+        hits: shape (S, L).
+
+    Returns:
+        Shape (L, 3): estimate, low, high.
+    """
+    index = rng.integers(len(hits), size=(draws, len(hits)))
+    boot = np.stack([hits[i].mean(axis=0) for i in index])
+    return np.stack([hits.mean(axis=0), np.quantile(boot, 0.025, axis=0), np.quantile(boot, 0.975, axis=0)], axis=1)
+
+
+def queries_to_reach(curves: np.ndarray, target: float) -> int | None:
+    """The first number of queries (1-based) whose estimate reaches ``target``; None if never.
+    ``curves`` shape (L, 3) from :func:`curve`."""
+    hit = np.flatnonzero(curves[:, 0] >= target)
+    return int(hit[0]) + 1 if len(hit) else None
+
+
+def model_inputs(pool: QueryPool, sessions: Sessions, steps: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The first ``steps`` queries of each session as a learned model's input, each pair shown
+    in a random order as in the dataset (the answer's A and B swap with it).
+
+    Returns:
+        queries of shape (S, steps, 2) and choices of shape (S, steps).
+    """
+    pairs = pool.pairs[sessions.asked[:, :steps]]
+    flip = rng.random(pairs.shape[:2]) < 0.5
+    queries = np.where(flip[..., None], pairs[..., ::-1], pairs)
+    answers = sessions.answers[:, :steps]
+    swapped = np.where(answers == A, B, np.where(answers == B, A, answers))
+    return queries, np.where(flip, swapped, answers).astype(np.int64)
+
+
+def study_curves(pool: QueryPool, test_preferences: np.ndarray, choice: ChoiceModel, levels: tuple, count: int, queries: int,
+                 seed: int, draws: int = 200, misspecified: tuple[tuple, ...] = ()) -> tuple[dict, object]:
+    """Every strategy at every noise level (assumed beta = the users' beta), and the
+    ``misspecified`` (users' beta, assumed beta) cases.
+
+    Returns:
+        ({(strategy, beta label, assumed label): Sessions}, a DataFrame with one row per
+        (strategy, beta, assumed, metric, query): estimate, low, high).
+    """
+    import pandas as pd
+
+    from ..data.users import beta_label
+
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 7, 99]))
+    true, episode = session_users(test_preferences, np.unique(pool.episode), count, rng)
+    clean = pool.clean_answers(choice.tau)
+    runs, rows = {}, []
+    cases = [(b, b) for b in levels] + list(misspecified)
+    for beta, assumed in cases:
+        user, likelihood = pool.likelihood(choice, beta), pool.likelihood(choice, assumed)
+        for strategy in STRATEGIES:
+            sessions = run_sessions(pool, true, episode, strategy, queries, user, likelihood, seed)
+            key = (strategy, beta_label(beta), beta_label(assumed))
+            runs[key] = sessions
+            for metric, hits in step_metrics(sessions, clean).items():
+                for step, (est, low, high) in enumerate(curve(hits, rng, draws), start=1):
+                    rows.append({"strategy": strategy, "beta": key[1], "assumed": key[2], "metric": metric, "queries": step,
+                                 "estimate": est, "low": low, "high": high})
+    return runs, pd.DataFrame(rows)
+
+
+def queries_needed(curves, reference: str = "random", metric: str = "TPR", fraction: float = 0.9):
+    """Per (strategy, beta, assumed): the queries needed to reach ``fraction`` of the
+    noise-free TPR that ``reference`` reaches after all queries (None: not within L)."""
+    import pandas as pd
+
+    part = curves[curves.metric == metric]
+    clean = part[(part.strategy == reference) & (part.beta == "none") & (part.assumed == "none")]
+    target = fraction * float(clean[clean.queries == clean.queries.max()].estimate.iloc[0])
+    rows = []
+    for (strategy, beta, assumed), group in part.groupby(["strategy", "beta", "assumed"], sort=False):
+        est = group.sort_values("queries")[["estimate", "low", "high"]].to_numpy()
+        needed = queries_to_reach(est, target)
+        rows.append({"strategy": strategy, "β (users)": beta, "β (assumed)": assumed, "target TPR": round(target, 3),
+                     "queries needed": str(needed) if needed else f"not within {len(est)}",
+                     f"TPR after {len(est)}": round(float(est[-1, 0]), 3)})
+    return pd.DataFrame(rows)
+
+
+def test_query_pool(pool_episode_index: np.ndarray, costs: np.ndarray, config) -> QueryPool:
+    """The test split's trajectory pairs (as stage 03 split them) as candidate queries."""
+    from ..data.dataset import episode_pairs, split_pairs
+
+    pairs = split_pairs(episode_pairs(pool_episode_index), config)["test"]
+    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]  # a fixed candidate order
+    return QueryPool(pairs.astype(np.int64), np.asarray(pool_episode_index)[pairs[:, 0]], costs)
+
+
+def learned_curves(config, runs: dict, pool: QueryPool, trajectories: tuple, space, models_folder, models: list[str],
+                   strategies: tuple[str, ...] = ("random", "information_gain"), seed: int = 0):
+    """TPR of trained models on the sessions' queries. Models whose architecture takes any
+    number of queries (``set``, ``compositional``) are scored after every query; the paper's
+    ``concat`` takes exactly L, so only after the last one.
+
+    Returns:
+        A DataFrame: model, strategy, beta, queries, TPR; empty when no model is trained.
+    """
+    import pandas as pd
+
+    from ..learning.model import pool_tensors
+    from ..learning.train import predict
+    from ..learning.training_stage import ModelSpec, load_trained
+
+    rows = []
+    tensors = pool_tensors(trajectories, config.training.with_state)
+    for name in models:
+        model = load_trained(config, space, tensors, models_folder, name)
+        if model is None:
+            continue
+        spec = ModelSpec.parse(name, config.training.architecture)
+        for (strategy, beta, assumed), sessions in runs.items():
+            if strategy not in strategies or beta != assumed:
+                continue
+            total = sessions.asked.shape[1]
+            steps = range(1, total + 1) if spec.architecture != "concat" else (total,)
+            queries, choices = model_inputs(pool, sessions, total, np.random.default_rng(np.random.SeedSequence([seed, 7, 5])))
+            for step in steps:
+                values = predict(model, tensors, queries[:, :step], choices[:, :step], "cpu")
+                rows.append({"model": name, "strategy": strategy, "beta": beta, "queries": step,
+                             "TPR": float((space.index_of(values) == sessions.true).mean())})
+    return pd.DataFrame(rows, columns=["model", "strategy", "beta", "queries", "TPR"])

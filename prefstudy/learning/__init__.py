@@ -1,0 +1,1 @@
+"""Learning (notebook 05): the preference networks, their training, and notebook 05's steps."""

@@ -1,0 +1,322 @@
+"""Training (paper Sec. IV-C): AdamW, fast early stopping, grid search, resumable checkpoints.
+
+Every evaluation (each ``eval_every`` of an epoch, on a random ``val_sample`` of the
+validation split) writes a checkpoint atomically: model, optimizer, loss weights, the best
+state so far, the early-stopping counter, the epoch's permutation and position, and the
+states of both random generators. A run that finds its checkpoint resumes from it and ends
+exactly where an uninterrupted run would (CPU, deterministic algorithms). A checkpoint of
+another run (a changed config, grid point, seed, or any input or target) is not resumed: training starts
+over and replaces it. On CUDA, LSTM kernels are not bit-deterministic, so a resumed GPU run
+matches an uninterrupted one only up to floating-point noise.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import io
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ..chain.artifacts import atomic_write_bytes
+from ..chain.config import SCHEDULING_KEYS, StudyConfig, TrainingConfig
+from ..chain.errors import ArtifactError
+from .model import ARCHITECTURES, ModelConfig, PoolTensors, PreferenceNet, UncertaintyWeights, head_losses
+
+
+@dataclass(frozen=True)
+class Examples:
+    """Inputs and targets of one split.
+
+    Attributes:
+        queries: shape (M, L, 2) trajectory ids. choices: shape (M, L).
+        targets: N arrays, array n of shape (M, |P^n|) (one-hot or a PMF).
+        values: shape (M, N), the true sub-preference values (for selection by TPR).
+        sequence: shape (M,), each example's sequence; derived from ``queries``, so not part
+            of the fingerprint.
+    """
+
+    queries: np.ndarray
+    choices: np.ndarray
+    targets: list[np.ndarray]
+    values: np.ndarray
+    sequence: np.ndarray | None = None  # shape (M,), each example's query sequence (for sampling by sequence)
+
+    def __len__(self) -> int:
+        return len(self.choices)
+
+    def fingerprint(self) -> str:
+        """SHA-256 of every input and target (a checkpoint resumes only on the same data)."""
+        digest = hashlib.sha256()
+        for array in (self.queries, self.choices, *self.targets, self.values):
+            digest.update(np.ascontiguousarray(array).tobytes())
+        return digest.hexdigest()
+
+    def batch(self, index: np.ndarray, device: str) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+        q = torch.as_tensor(np.asarray(self.queries[index], dtype=np.int64), device=device)
+        c = torch.as_tensor(np.asarray(self.choices[index], dtype=np.int64), device=device)
+        t = [torch.as_tensor(np.asarray(h[index], dtype=np.float32), device=device) for h in self.targets]
+        return q, c, t
+
+
+class BatchPlan:
+    """Which examples make each training batch (``training.sampling``).
+
+    ``examples``: a permutation of the examples, cut into batches (independent draws).
+    ``sequences``: a permutation of the query sequences; each batch holds every example of
+    ``batch_size // group`` whole sequences (group: examples per sequence, all the split's
+    preferences answering it at beta_train). An epoch still visits every example once and the
+    expected gradient is the same, but the examples of a batch share their queries, so its
+    gradient varies more than one of independent draws — and the paper architecture's first
+    layer can be computed once per sequence (:meth:`PreferenceNet.forward_shared`).
+    """
+
+    def __init__(self, data: Examples, batch_size: int, sampling: str) -> None:
+        self.sampling = sampling
+        if sampling == "sequences":
+            if data.sequence is None:
+                raise ValueError("sampling by sequences needs each example's sequence")
+            order = np.argsort(np.asarray(data.sequence), kind="stable")
+            _, starts, counts = np.unique(np.asarray(data.sequence)[order], return_index=True, return_counts=True)
+            self.order, self.starts, self.counts = order, starts, counts
+            self.per_batch = max(1, batch_size // int(counts.max()))
+            self.units = len(starts)
+        else:
+            self.per_batch, self.units = batch_size, len(data)
+
+    @property
+    def steps_per_epoch(self) -> int:
+        return math.ceil(self.units / self.per_batch)
+
+    def batch(self, perm: np.ndarray, position: int) -> np.ndarray:
+        """The example ids of batch ``position`` of an epoch whose units are permuted by ``perm``."""
+        units = perm[position * self.per_batch : (position + 1) * self.per_batch]
+        if self.sampling != "sequences":
+            return units
+        return np.concatenate([self.order[self.starts[u] : self.starts[u] + self.counts[u]] for u in units])
+
+
+@dataclass(frozen=True)
+class GridPoint:
+    batch_size: int
+    learning_rate: float
+
+    @property
+    def tag(self) -> str:
+        return f"bs{self.batch_size}_lr{self.learning_rate:g}"
+
+
+@dataclass(frozen=True)
+class KeptState:
+    """The state one selection rule keeps: the best validation score seen so far.
+
+    Attributes:
+        step, epoch: when it was reached. val_loss, val_tpr: on that evaluation's sample.
+        state: the network's weights. weights: the loss weights' (their log-variances).
+    """
+
+    step: int
+    epoch: float
+    val_loss: float
+    val_tpr: float
+    state: dict
+    weights: dict
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What one training run gives: the selected state (best validation score under
+    ``training.selection``), its validation loss on the sample, the curves, the loss weights
+    of that state, and what each rule of :data:`SELECTION_RULES` kept in the same run (the
+    configured rule's is the selected state; early stopping follows the configured rule)."""
+
+    point: GridPoint
+    best_state: dict
+    best_val_loss: float
+    history: list[dict]
+    alphas: np.ndarray
+    kept: dict[str, KeptState]
+
+
+def model_config(training: TrainingConfig) -> ModelConfig:
+    return ModelConfig(training.embedding, training.hidden, training.choice_embedding, training.mlp, training.with_state, training.features)
+
+
+def build_model(config: StudyConfig, head_sizes: tuple[int, ...], pool: PoolTensors, architecture: str = "concat") -> PreferenceNet:
+    n_facts = 0 if pool.states is None else pool.states.shape[2]
+    return ARCHITECTURES[architecture](model_config(config.training), config.dataset.queries, head_sizes, n_facts)
+
+
+SELECTION_RULES = ("loss", "tpr")
+CHECKPOINT_FORMAT = 2  # 2: every rule's kept state (a format-1 checkpoint is not resumed)
+
+
+def validation_metrics(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str) -> dict[str, float]:
+    """The mean loss and the TPR (users at the model's beta_train) on ``data[index]``."""
+    predicted = predict(model, pool, data.queries[index], data.choices[index], device)
+    return {"loss": mean_loss(model, pool, data, index, device),
+            "tpr": float((predicted == np.asarray(data.values[index])).all(axis=1).mean())}
+
+
+def selection_score(metrics: dict[str, float], rule: str) -> float:
+    """What ``training.selection: rule`` minimises: the loss, or -TPR."""
+    return metrics["loss"] if rule == "loss" else -metrics["tpr"]
+
+
+def mean_loss(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str, batch: int = 2048) -> float:
+    """Unweighted sum over heads of the mean KL loss on ``data[index]`` (no gradients)."""
+    total, count = 0.0, 0
+    with torch.no_grad():
+        for start in range(0, len(index), batch):
+            part = index[start : start + batch]
+            q, c, t = data.batch(part, device)
+            total += float(head_losses(model(pool, q, c), t).sum()) * len(part)
+            count += len(part)
+    return total / max(count, 1)
+
+
+def predict(model: PreferenceNet, pool: PoolTensors, queries: np.ndarray, choices: np.ndarray, device: str, batch: int = 4096) -> np.ndarray:
+    """Per-head argmax values. Shapes (M, L, 2), (M, L) -> (M, N)."""
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(choices), batch):
+            q = torch.as_tensor(np.asarray(queries[start : start + batch], dtype=np.int64), device=device)
+            c = torch.as_tensor(np.asarray(choices[start : start + batch], dtype=np.int64), device=device)
+            out.append(torch.stack([z.argmax(dim=1) for z in model(pool, q, c)], dim=1).cpu().numpy())
+    return np.concatenate(out) if out else np.zeros((0, 0), np.int64)
+
+
+def predict_posterior(model: PreferenceNet, pool: PoolTensors, queries: np.ndarray, choices: np.ndarray, device: str,
+                      batch: int = 4096) -> np.ndarray:
+    """The posterior over all of P of a ``compositional`` model. Shapes (M, L, 2), (M, L) -> (M, |P|)."""
+    out = []
+    with torch.no_grad():
+        for start in range(0, len(choices), batch):
+            q = torch.as_tensor(np.asarray(queries[start : start + batch], dtype=np.int64), device=device)
+            c = torch.as_tensor(np.asarray(choices[start : start + batch], dtype=np.int64), device=device)
+            out.append(model.posterior(pool, q, c).double().cpu().numpy())
+    return np.concatenate(out)
+
+
+def _save(path: Path, state: dict) -> None:
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def load_checkpoint(path: Path) -> dict:
+    """Load a checkpoint; a damaged one is an error, never silently replaced.
+
+    Raises:
+        ArtifactError: naming the file and the fix.
+    """
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:  # torch raises several types for a damaged file
+        raise ArtifactError(f"{path}: checkpoint is damaged ({type(error).__name__}); delete it to train this run from the start") from None
+
+
+def train_one(
+    config: StudyConfig,
+    point: GridPoint,
+    pool: PoolTensors,
+    train: Examples,
+    val: Examples,
+    head_sizes: tuple[int, ...],
+    checkpoint: Path,
+    seed: int,
+    on_evaluation: Callable[[dict], None] | None = None,
+    architecture: str = "concat",
+) -> TrainResult:
+    """Train one grid point with early stopping, resuming from ``checkpoint`` if it exists.
+
+    Early stopping and the kept state follow ``training.selection``: the validation loss (the
+    paper's) or the validation TPR. The loss weights returned are those of the kept state.
+    """
+    t = config.training
+    device = t.device
+    torch.set_num_threads(t.threads)
+    # deterministic kernels on the CPU; on CUDA, enforcing them makes cuBLAS/cuDNN LSTMs raise
+    torch.use_deterministic_algorithms(device == "cpu")
+    torch.manual_seed(seed)
+    model = build_model(config, head_sizes, pool, architecture).to(device)
+    weights = UncertaintyWeights(len(head_sizes)).to(device)
+    # weight decay would pull the log-variances to 0 (alpha = 1): it applies to the network only
+    optimizer = torch.optim.AdamW([{"params": list(model.parameters()), "weight_decay": t.weight_decay},
+                                   {"params": list(weights.parameters()), "weight_decay": 0.0}], lr=point.learning_rate)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 6, 0]))
+    val_rng = np.random.default_rng(np.random.SeedSequence([seed, 6, 1]))
+    plan = BatchPlan(train, point.batch_size, t.sampling)
+    steps_per_epoch = plan.steps_per_epoch
+    forward = model.forward_shared if t.sampling == "sequences" and architecture == "concat" else model.forward
+    eval_interval = max(1, round(t.eval_every * steps_per_epoch))
+    max_steps = max(1, round(t.max_epochs * steps_per_epoch))
+    sample = max(1, round(t.val_sample * len(val)))
+    state = {"step": 0, "kept": {}, "bad": 0, "history": [], "perm": None, "done": False, "running": 0.0}
+    # a checkpoint resumes only the run that wrote it: same training config, grid point, seed and data
+    # scheduling keys and the grid's other points (this one is ``point``) do not change this run
+    identity = {k: v for k, v in dataclasses.asdict(t).items() if k not in (*SCHEDULING_KEYS, "batch_sizes", "learning_rates")}
+    key = json.dumps([identity, dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(),
+                      list(head_sizes), architecture, CHECKPOINT_FORMAT], sort_keys=True)
+    saved = load_checkpoint(checkpoint) if checkpoint.exists() else None
+    if saved is not None and saved.get("key") == key:
+        model.load_state_dict(saved["model"])
+        weights.load_state_dict(saved["weights"])
+        optimizer.load_state_dict(saved["optimizer"])
+        rng.bit_generator.state = saved["rng"]
+        val_rng.bit_generator.state = saved["val_rng"]
+        torch.set_rng_state(saved["torch_rng"])
+        state = saved["state"]
+    pool = PoolTensors(*(x.to(device) if x is not None else None for x in (pool.actions, pool.args, pool.states, pool.lengths)))
+    while not state["done"]:
+        position = state["step"] % steps_per_epoch
+        if position == 0 or state["perm"] is None:
+            state["perm"] = rng.permutation(plan.units)
+        index = plan.batch(state["perm"], position)
+        q, c, targets = train.batch(index, device)
+        model.train()
+        loss = weights(head_losses(forward(pool, q, c), targets))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        state["step"] += 1
+        state["running"] += float(loss.detach())
+        if state["step"] % eval_interval == 0 or state["step"] >= max_steps:
+            model.eval()
+            metrics = validation_metrics(model, pool, val, np.sort(val_rng.choice(len(val), size=sample, replace=False)), device)
+            epoch = state["step"] / steps_per_epoch
+            # both rules keep their best state, so that notebook 05 can show what each picks; plain
+            # dicts in the checkpoint (a pickled class would tie it to this module's path)
+            for rule in SELECTION_RULES:
+                kept = state["kept"].get(rule)
+                if kept is None or selection_score(metrics, rule) < selection_score({"loss": kept["val_loss"], "tpr": kept["val_tpr"]}, rule):
+                    state["kept"][rule] = {"step": state["step"], "epoch": epoch, "val_loss": metrics["loss"], "val_tpr": metrics["tpr"],
+                                           "state": copy.deepcopy(model.state_dict()), "weights": copy.deepcopy(weights.state_dict())}
+                    if rule == t.selection:
+                        state["bad"] = 0
+                elif rule == t.selection:
+                    state["bad"] += 1
+            record = {"step": state["step"], "epoch": epoch, "train_loss": state["running"] / eval_interval,
+                      "val_loss": metrics["loss"], "val_tpr": metrics["tpr"]}
+            state["history"].append(record)
+            state["running"] = 0.0
+            state["done"] = state["bad"] >= t.patience or state["step"] >= max_steps
+            _save(checkpoint, {"key": key, "model": model.state_dict(), "weights": weights.state_dict(), "optimizer": optimizer.state_dict(),
+                               "rng": rng.bit_generator.state, "val_rng": val_rng.bit_generator.state,
+                               "torch_rng": torch.get_rng_state(), "state": state})
+            if on_evaluation is not None:
+                on_evaluation(record)
+    kept = {rule: KeptState(**values) for rule, values in state["kept"].items()}
+    weights.load_state_dict(kept[t.selection].weights)
+    return TrainResult(point, kept[t.selection].state, kept[t.selection].val_loss, state["history"], weights.alphas, kept)
+
+
+def grid(training: TrainingConfig) -> list[GridPoint]:
+    return [GridPoint(b, lr) for b in training.batch_sizes for lr in training.learning_rates]

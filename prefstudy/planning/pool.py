@@ -1,0 +1,208 @@
+"""The trajectory pool: top-k plans of every episode under the base task and every preference.
+
+Each plan is mapped back to Habitat's vocabulary, de-duplicated per episode, then validated
+twice: replayed by ``prefstudy``'s simulator and checked by unified-planning's validator on
+the episode's classical problem.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from ..chain.artifacts import atomic_write_text
+from ..chain.config import StudyConfig
+from ..chain.errors import PlanningError, PrefstudyError
+from .compile import PlanningTask
+from .features import trajectory_features
+from .kitchen import Episode
+from .planner import PLANNERS, PlannerResult, solve_all
+from .preferences import PreferenceSpace
+from .trajectory import (
+    Step,
+    Trajectory,
+    ground_for_pddl,
+    replay,
+    to_habitat_vocabulary,
+    write_trajectory_json,
+)
+from .validate import UPValidator
+
+
+@dataclass(frozen=True)
+class TrajectoryPool:
+    """All distinct trajectories of a study.
+
+    Attributes:
+        trajectories: the trajectories, grouped by episode in episode order.
+        episode_index: shape (T,), the episode of each trajectory (index into ``episodes``).
+        episodes: the episodes.
+        sources: for each trajectory, the preference ids whose top-k contained it (-1: base task).
+        optimal: ``optimal[e][p]`` = id of the first plan found for preference p in episode e.
+    """
+
+    trajectories: tuple[Trajectory, ...]
+    episode_index: np.ndarray
+    episodes: tuple[Episode, ...]
+    sources: tuple[tuple[int, ...], ...]
+    optimal: tuple[tuple[int, ...], ...]
+
+    def __len__(self) -> int:
+        return len(self.trajectories)
+
+    def feature_matrix(self, space: PreferenceSpace) -> np.ndarray:
+        """Shape (T, N): the feature of each sub-preference for each trajectory."""
+        rows = [trajectory_features(t) for t in self.trajectories]
+        return np.array([[row[f] for f in space.features] for row in rows], dtype=np.float64).reshape(-1, len(space.features))
+
+
+def plan_pool(
+    tasks: list[PlanningTask],
+    config: StudyConfig,
+    cache_dir: Path | None = None,
+    show_progress: bool = True,
+) -> TrajectoryPool:
+    """Plan every task (stage 01's compiled problems), map back, de-duplicate and validate.
+
+    Raises:
+        PlanningError: after every task has run, if any planner run failed (the summary names
+            each task and the planner's output tail); every plan found is already cached.
+    """
+    planner = PLANNERS[config.planner.name]()
+    with tqdm(total=len(tasks), desc="planning", unit="problem", disable=not show_progress) as bar:
+        results = solve_all(tasks, planner, config.planner.top_k, config.planner.timeout_s,
+                            config.planner.workers, cache_dir, lambda _: bar.update())
+    failures = [r for r in results if r.error]
+    if failures:
+        summary = "; ".join(f"{r.label}: {r.error}" for r in failures[:5])
+        raise PlanningError(f"{len(failures)} of {len(results)} planner runs failed ({summary})")
+    return assemble_pool(tasks, results)
+
+
+def assemble_pool(tasks: list[PlanningTask], results: list[PlannerResult]) -> TrajectoryPool:
+    """De-duplicate and validate planner results; ``results[i]`` answers ``tasks[i]``."""
+    episodes = tuple(dict.fromkeys(t.episode for t in tasks))
+    trajectories: list[Trajectory] = []
+    episode_index: list[int] = []
+    sources: list[list[int]] = []
+    optimal: list[tuple[int, ...]] = []
+    for e, episode in enumerate(episodes):
+        mine = [(t, r) for t, r in zip(tasks, results) if t.episode == episode]
+        base = [t for t, _ in mine if t.preference < 0]
+        if not base:
+            raise PlanningError(f"episode {episode.name}: no base task to validate plans against")
+        validator = UPValidator(base[0].domain, base[0].problem, label=f"episode {episode.name}")
+        seen: dict[tuple, int] = {}
+        firsts = []
+        for task, result in mine:
+            for k, plan in enumerate(result.plans):
+                actions = to_habitat_vocabulary(plan)
+                if actions not in seen:
+                    label = f"{result.label} plan {k + 1}"
+                    trajectory = replay(episode, actions, label)
+                    validator.validate(ground_for_pddl(episode, actions), label)
+                    seen[actions] = len(trajectories)
+                    trajectories.append(trajectory)
+                    episode_index.append(e)
+                    sources.append([])
+                if task.preference not in sources[seen[actions]]:
+                    sources[seen[actions]].append(task.preference)
+                if k == 0 and task.preference >= 0:
+                    firsts.append(seen[actions])
+        optimal.append(tuple(firsts))
+    return TrajectoryPool(tuple(trajectories), np.array(episode_index, dtype=np.int32), episodes,
+                          tuple(tuple(s) for s in sources), tuple(optimal))
+
+
+def save_pool(path: Path, pool: TrajectoryPool) -> None:
+    """Write the pool as JSON (internal PDDL names; byte-stable for the same pool)."""
+    data = {
+        "episodes": [{"name": e.name, "initially_open": list(e.initially_open)} for e in pool.episodes],
+        "optimal": [list(o) for o in pool.optimal],
+        "trajectories": [
+            {"episode": int(pool.episode_index[i]), "sources": list(pool.sources[i]),
+             "steps": [{"cost": s.cost, "action": [s.action[0], list(s.action[1])], "state": list(s.state)}
+                       for s in t.steps]}
+            for i, t in enumerate(pool.trajectories)
+        ],
+    }
+    atomic_write_text(Path(path), json.dumps(data, separators=(",", ":")) + "\n")
+
+
+def load_pool(path: Path) -> TrajectoryPool:
+    """Read a pool written by :func:`save_pool`.
+
+    Raises:
+        PrefstudyError: naming the file and what is wrong with it.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+        episodes = tuple(Episode(e["name"], tuple(e["initially_open"])) for e in data["episodes"])
+        trajectories = tuple(
+            Trajectory(episodes[t["episode"]].name,
+                       tuple(Step((s["action"][0], tuple(s["action"][1])), float(s["cost"]), tuple(s["state"])) for s in t["steps"]))
+            for t in data["trajectories"]
+        )
+        return TrajectoryPool(
+            trajectories,
+            np.array([t["episode"] for t in data["trajectories"]], dtype=np.int32),
+            episodes,
+            tuple(tuple(t["sources"]) for t in data["trajectories"]),
+            tuple(tuple(o) for o in data["optimal"]),
+        )
+    except FileNotFoundError:
+        raise PrefstudyError(f"{path}: trajectory pool missing; run notebook 02 (python -m prefstudy run --to 02)") from None
+    except (json.JSONDecodeError, KeyError, IndexError, TypeError) as error:
+        raise PrefstudyError(f"{path}: malformed trajectory pool ({type(error).__name__}: {error}); rerun stage 02 with --force") from None
+
+
+def pool_tables(pool: TrajectoryPool, space: PreferenceSpace) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Pool size per episode, and per preference how many distinct trajectories its top-k
+    held and how many it alone contributed."""
+    sizes = pd.DataFrame({"episode": [e.name for e in pool.episodes],
+                          "trajectories": np.bincount(pool.episode_index, minlength=len(pool.episodes))})
+    rows = []
+    for p in range(-1, space.size):
+        held = [i for i, s in enumerate(pool.sources) if p in s]
+        rows.append({"preference": "base task" if p < 0 else space.label(p), "in top-k": len(held),
+                     "only here": sum(1 for i in held if len(pool.sources[i]) == 1)})
+    return sizes, pd.DataFrame(rows)
+
+
+def pool_arrays(pool: TrajectoryPool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-trajectory length (skills), path cost and episode name, each of shape (T,)."""
+    lengths = np.array([len(t) for t in pool.trajectories])
+    costs = np.array([t.cost for t in pool.trajectories])
+    names = np.array([pool.episodes[e].name for e in pool.episode_index])
+    return lengths, costs, names
+
+
+def export_examples(folder: Path, pool: TrajectoryPool) -> list[str]:
+    """Write each episode's preference-optimal trajectories in the Habitat fork's JSON form.
+
+    Returns:
+        File names relative to ``folder``.
+    """
+    names = []
+    for e, episode in enumerate(pool.episodes):
+        for i in sorted(set(pool.optimal[e])):
+            name = f"habitat_json/{episode.name}_t{i:04d}.json"
+            write_trajectory_json(folder / name, pool.trajectories[i])
+            names.append(name)
+    return names
+
+
+def cost_table(pool: TrajectoryPool, space: PreferenceSpace, trajectory_ids: list[int], preference_ids: list[int]) -> pd.DataFrame:
+    """Features and costs of a few trajectories under a few preferences."""
+    features = pool.feature_matrix(space)[trajectory_ids]
+    costs = features @ space.weights[preference_ids].T
+    frame = pd.DataFrame(features, columns=list(space.features), index=[f"trajectory {i}" for i in trajectory_ids])
+    for k, p in enumerate(preference_ids):
+        frame[f"cost | {space.label(p)}"] = costs[:, k]
+    return frame.round(3)
