@@ -18,3 +18,5 @@ training:
   batch_sizes: [256]
   learning_rates: [0.01]
   max_epochs: 6
+  # the set model converges more slowly: 12 epochs reach 0.93 of Bayes-optimal under split: pairs (6: 0.82)
+  max_epochs_by_architecture: {set: 12}

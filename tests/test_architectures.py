@@ -146,3 +146,13 @@ def test_each_rule_keeps_its_best_state_in_the_same_run(tmp_path):
     for name, tensor in by_tpr.best_state.items():
         torch.testing.assert_close(by_loss.kept["tpr"].state[name], tensor, rtol=0, atol=0)
     assert by_loss.best_state is by_loss.kept["loss"].state
+
+
+def test_an_architecture_can_have_its_own_epoch_cap(tmp_path):
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    data, _ = tiny_examples()
+    config = tiny_config(max_epochs=2.0, max_epochs_by_architecture={"set": 4.0})
+    runs = {a: train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / f"{a}.pt", seed=0, architecture=a)
+            for a in ("set", "concat")}
+    assert runs["set"].history[-1]["epoch"] == pytest.approx(4.0)
+    assert runs["concat"].history[-1]["epoch"] == pytest.approx(2.0)

@@ -159,6 +159,7 @@ class TrainingConfig:
     learning_rates: tuple[float, ...] = (3e-3,)
     weight_decay: float = field(default=0.01, metadata=_range(0))
     max_epochs: float = field(default=10.0, metadata=_range(0, lo_open=True))
+    max_epochs_by_architecture: dict[str, float] = field(default_factory=dict)
     patience: int = field(default=60, metadata=_range(1))
     eval_every: float = field(default=0.05, metadata=_range(0, 1, lo_open=True))
     val_sample: float = field(default=0.05, metadata=_range(0, 1, lo_open=True))
@@ -303,6 +304,12 @@ def _validate(config: StudyConfig, file: str) -> None:
     _duplicate(config.users.betas, "users.betas", file, float)
     for key in ("batch_sizes", "learning_rates"):
         _duplicate(getattr(config.training, key), f"training.{key}", file)
+    for architecture, epochs in config.training.max_epochs_by_architecture.items():
+        if architecture not in ARCHITECTURES:
+            raise ConfigError(f"{file}: key 'training.max_epochs_by_architecture.{architecture}': not an architecture; "
+                              f"use one of {', '.join(ARCHITECTURES)}")
+        if not epochs > 0:
+            raise ConfigError(f"{file}: key 'training.max_epochs_by_architecture.{architecture}': {epochs} must be > 0")
     for name, sub in config.preferences.items():
         if not sub.values:
             raise ConfigError(f"{file}: key 'preferences.{name}.values': give at least one value")

@@ -158,28 +158,26 @@ SELECTION_RULES = ("loss", "tpr")
 CHECKPOINT_FORMAT = 2  # 2: every rule's kept state (a format-1 checkpoint is not resumed)
 
 
-def validation_metrics(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str) -> dict[str, float]:
-    """The mean loss and the TPR (users at the model's beta_train) on ``data[index]``."""
-    predicted = predict(model, pool, data.queries[index], data.choices[index], device)
-    return {"loss": mean_loss(model, pool, data, index, device),
-            "tpr": float((predicted == np.asarray(data.values[index])).all(axis=1).mean())}
+def validation_metrics(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str,
+                       batch: int = 2048) -> dict[str, float]:
+    """On ``data[index]``, from one forward pass (no gradients): ``loss``, the unweighted sum
+    over heads of the mean KL loss, and ``tpr``, the fraction whose every head is right (users
+    at the model's beta_train)."""
+    total, hits = 0.0, 0
+    with torch.no_grad():
+        for start in range(0, len(index), batch):
+            part = index[start : start + batch]
+            q, c, t = data.batch(part, device)
+            logits = model(pool, q, c)
+            total += float(head_losses(logits, t).sum()) * len(part)
+            predicted = torch.stack([z.argmax(dim=1) for z in logits], dim=1).cpu().numpy()
+            hits += int((predicted == np.asarray(data.values[part])).all(axis=1).sum())
+    return {"loss": total / max(len(index), 1), "tpr": hits / max(len(index), 1)}
 
 
 def selection_score(metrics: dict[str, float], rule: str) -> float:
     """What ``training.selection: rule`` minimises: the loss, or -TPR."""
     return metrics["loss"] if rule == "loss" else -metrics["tpr"]
-
-
-def mean_loss(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str, batch: int = 2048) -> float:
-    """Unweighted sum over heads of the mean KL loss on ``data[index]`` (no gradients)."""
-    total, count = 0.0, 0
-    with torch.no_grad():
-        for start in range(0, len(index), batch):
-            part = index[start : start + batch]
-            q, c, t = data.batch(part, device)
-            total += float(head_losses(model(pool, q, c), t).sum()) * len(part)
-            count += len(part)
-    return total / max(count, 1)
 
 
 def predict(model: PreferenceNet, pool: PoolTensors, queries: np.ndarray, choices: np.ndarray, device: str, batch: int = 4096) -> np.ndarray:
@@ -257,7 +255,7 @@ def train_one(
     steps_per_epoch = plan.steps_per_epoch
     forward = model.forward_shared if t.sampling == "sequences" and architecture == "concat" else model.forward
     eval_interval = max(1, round(t.eval_every * steps_per_epoch))
-    max_steps = max(1, round(t.max_epochs * steps_per_epoch))
+    max_steps = max(1, round(t.max_epochs_by_architecture.get(architecture, t.max_epochs) * steps_per_epoch))
     sample = max(1, round(t.val_sample * len(val)))
     state = {"step": 0, "kept": {}, "bad": 0, "history": [], "perm": None, "done": False, "running": 0.0}
     # a checkpoint resumes only the run that wrote it: same training config, grid point, seed and data
