@@ -68,9 +68,9 @@ def test_a_killed_sweep_resumes_to_the_same_numbers(chain, tmp_path):
         time.sleep(0.1)
     family = psutil.Process(sweep.pid).children(recursive=True)
     started = time.time()
-    sweep.send_signal(signal.SIGINT)
+    sweep.send_signal(signal.SIGTERM)  # what a scheduler sends; the runner's test sends Ctrl-C
     _, stderr = sweep.communicate(timeout=60)
-    assert sweep.returncode == 130 and time.time() - started < 30, stderr[-2000:]
+    assert sweep.returncode == 143 and time.time() - started < 30, stderr[-2000:]
     assert "resume with: python -m prefstudy sweep --config" in stderr and "Traceback" not in stderr
     assert list(folder.glob("checkpoint_*.pt")) and not (folder / "manifest.json").exists(), "not killed mid-training"
     time.sleep(1)

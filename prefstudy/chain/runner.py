@@ -292,11 +292,27 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
         except KeyboardInterrupt:
             print(f"interrupted: {len(done)} notebook(s) finished this run ({', '.join(done) or 'none'}); "
                   f"resume with: python -m prefstudy {'run' if run_models is None else 'sweep'} --config {config_path}", file=sys.stderr, flush=True)
-            raise SystemExit(130) from None
+            raise SystemExit(_interrupted_status()) from None
     if publish_after:
         publish(runs_dir, stages)
     print(f"results: executed notebooks in {runs_dir}/, artifacts in {data_root() / config.name}/, "
           f"figures in {figures_root() / config.name}/")
+
+
+def _terminate_as_interrupt(signum: int, frame: object) -> None:
+    """SIGTERM (a scheduler, ``timeout``, ``kill``) takes the Ctrl-C path: children stopped,
+    one line saying how to resume; exit status 143."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    global _TERMINATED
+    _TERMINATED = True
+    raise KeyboardInterrupt
+
+
+_TERMINATED = False
+
+
+def _interrupted_status() -> int:
+    return 143 if _TERMINATED else 130
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -325,6 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "execute":
             execute_stage(args.notebook, args.output, args.config, args.timeout, None if args.model is None else {"model": args.model})
         else:
+            signal.signal(signal.SIGTERM, _terminate_as_interrupt)
             run_models = None
             if args.command == "sweep":
                 from .sweep import ray_stage
@@ -335,5 +352,5 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        return 130
+        return _interrupted_status()
     return 0

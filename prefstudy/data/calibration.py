@@ -128,7 +128,10 @@ def fit_kappa(sample: CalibrationSample, betas: tuple[float, ...], tau: float, k
 
 def target_record(path: Path = PAPER_PR) -> dict:
     """Where the targets came from, for the manifest: the file and its SHA-256."""
-    return {"file": f"prefstudy/reference/{path.name}", "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+    root = Path(__file__).resolve().parents[2]
+    resolved = Path(path).resolve()
+    name = resolved.relative_to(root).as_posix() if resolved.is_relative_to(root) else str(path)
+    return {"file": name, "sha256": hashlib.sha256(resolved.read_bytes()).hexdigest()}
 
 
 def calibrate(config, pool_episode_index: np.ndarray, costs: np.ndarray, space, replicates: int = 8,

@@ -188,9 +188,10 @@ def marginal_figure(session: QuerySession, space, model_marginals: list[np.ndarr
     return fig
 
 
-def session_widgets(session: QuerySession, pool, space, plan_for):
+def session_widgets(session: QuerySession, pool, space):
     """The page: storyboards A and B, the answer buttons, progress, the posterior's marginals,
-    and at the end the inferred preference in words and ``plan_for(preference)``'s storyboard."""
+    and at the end the inferred preference in words and the storyboard of the pool's optimal
+    plan for it in the session's episode."""
     import ipywidgets as w
     import matplotlib.pyplot as plt
 
@@ -236,7 +237,7 @@ def session_widgets(session: QuerySession, pool, space, plan_for):
             button.disabled = True
         words = "; ".join(f"{s.name.replace('_', ' ')}: <b>{s.values[v].replace('_', ' ')}</b>"
                           for s, v in zip(space.sub_preferences, space.value_indices[best]))
-        plan = w.Image(value=storyboard(plan_for(best), "The robot's plan for you"), format="png", layout={"width": "60%"})
+        plan = w.Image(value=storyboard(pool.optimal[session.session.episode][best], "The robot's plan for you"), format="png", layout={"width": "60%"})
         menus = [w.Dropdown(options=[v.replace("_", " ") for v in s.values], description=s.name.replace("_", " "),
                             style={"description_width": "160px"}) for s in space.sub_preferences]
         keep = w.Button(description="Save what I prefer")

@@ -39,8 +39,6 @@ from ..planning.trajectory import Trajectory, ground_for_pddl, replay, to_habita
 from ..planning.validate import UPValidator
 from .metrics import bootstrap_interval
 
-REFERENCES = ("true preference", "hard goal only", "random trajectory")
-
 
 @dataclass
 class PlanBook:
@@ -350,12 +348,6 @@ def revalidate_pool_plans(book: PlanBook, pool: TrajectoryPool, validators: dict
         validators[int(book.episode[t])].validate(ground_for_pddl(episode, trajectory.actions), f"pool trajectory {t}")
 
 
-def predictor_order(rows: pd.DataFrame) -> list[str]:
-    """Predictors in reading order: references, then the baselines and models, MAP before expected cost."""
-    names = list(dict.fromkeys(rows.model))
-    return [n for n in REFERENCES if n in names] + [n for n in names if n not in REFERENCES]
-
-
 def learned_predictors(config: StudyConfig, space: PreferenceSpace, pool: TrajectoryPool, models_folder: Path,
                        paper_model: str | None) -> dict:
     """The learned predictors of notebook 08: the best paper model (MAP plans) and the
@@ -378,32 +370,3 @@ def learned_predictors(config: StudyConfig, space: PreferenceSpace, pool: Trajec
            for b in (None, *config.users.betas)):
         out["compositional"] = ("compositional (matched β)", compositional)
     return out
-
-
-def regret_table(rows: pd.DataFrame) -> pd.DataFrame:
-    """Table I's layout for behaviour: rows (metric, beta_eval), one column per predictor,
-    cells "estimate [low, high]"."""
-    from .table import estimate_table
-
-    return estimate_table(rows, ("regret", "normalised regret", "zero regret"), predictor_order(rows))
-
-
-def table_markdown(table: pd.DataFrame) -> str:
-    """A (metric, beta_eval) x predictor table as GitHub markdown, predictors as rows."""
-    frame = table.T
-    header = ["predictor", *(f"{m} β={'∅' if b == 'none' else b}" for m, b in frame.columns)]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join([str(name), *map(str, row)]) + " |" for name, row in frame.iterrows()]
-    return "\n".join(lines) + "\n"
-
-
-def expected_versus_map(rows: pd.DataFrame, posterior: str = "Bayes-optimal") -> pd.DataFrame:
-    """Mean regret of the MAP and expected-cost plans of one posterior at each beta_eval, and
-    whether the expected-cost plan's is at most the MAP plan's."""
-    regret_rows = rows[rows.metric == "regret"].set_index(["model", "beta_eval"]).estimate
-    out = []
-    for beta in dict.fromkeys(rows.beta_eval):
-        mapped, expected = (float(regret_rows[(f"{posterior} ({kind} plan)", beta)]) for kind in ("MAP", "expected-cost"))
-        out.append({"β_eval": beta, "MAP plan": round(mapped, 4), "expected-cost plan": round(expected, 4),
-                    "expected ≤ MAP": expected <= mapped})
-    return pd.DataFrame(out)
