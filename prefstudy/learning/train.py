@@ -2,7 +2,7 @@
 
 Every evaluation (each ``eval_every`` of an epoch, on a random ``val_sample`` of the
 validation split) writes a checkpoint atomically: model, optimizer, loss weights, the best
-state so far, the early-stopping counter, the epoch's permutation and position, and the
+state so far under each selection rule, the early-stopping counter, the epoch's permutation and position, and the
 states of both random generators. A run that finds its checkpoint resumes from it and ends
 exactly where an uninterrupted run would (CPU, deterministic algorithms). A checkpoint of
 another run (a changed config, grid point, seed, or any input or target) is not resumed: training starts
