@@ -174,6 +174,13 @@ def test_an_edited_planner_cache_entry_is_not_trusted():
         _result_from_json(json.dumps(edited), "p")
 
 
+def interruptible() -> None:
+    """A child that Ctrl-C reaches even when pytest itself was started in the background of a
+    non-interactive shell (whose children inherit SIGINT ignored, and Python then installs no
+    KeyboardInterrupt handler)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_stops_the_run_and_a_rerun_resumes_to_the_same_bytes(chain):
     import os
 
@@ -181,7 +188,8 @@ def test_ctrl_c_stops_the_run_and_a_rerun_resumes_to_the_same_bytes(chain):
     want = (model / "evaluation.csv").read_bytes()
     env = {**os.environ, "PREFSTUDY_DATA": str(chain / "data"), "PREFSTUDY_FIGURES": str(chain / "figures"), "MPLBACKEND": "agg"}
     run = subprocess.Popen([sys.executable, "-m", "prefstudy", "run", "--config", str(SMOKE), "--runs-dir", str(chain / "runs"),
-                            "--from", "05", "--force"], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            "--from", "05", "--force"], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=interruptible)
     deadline = time.time() + 120
     family = []
     while time.time() < deadline:  # wait until a kernel is training

@@ -299,7 +299,7 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
           f"figures in {figures_root() / config.name}/")
 
 
-def _terminate_as_interrupt(signum: int, frame: object) -> None:
+def terminate_as_interrupt(signum: int, frame: object) -> None:
     """SIGTERM (a scheduler, ``timeout``, ``kill``) takes the Ctrl-C path: children stopped,
     one line saying how to resume; exit status 143."""
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
@@ -341,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "execute":
             execute_stage(args.notebook, args.output, args.config, args.timeout, None if args.model is None else {"model": args.model})
         else:
-            signal.signal(signal.SIGTERM, _terminate_as_interrupt)
+            signal.signal(signal.SIGTERM, terminate_as_interrupt)
             run_models = None
             if args.command == "sweep":
                 from .sweep import ray_stage

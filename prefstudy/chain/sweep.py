@@ -72,6 +72,8 @@ def connect(config, address: str | None) -> str:
 
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     quiet = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.ERROR}
+    # ray.init installs its own SIGTERM handler (it logs a stack and exits 1): keep the runner's
+    handler = signal.getsignal(signal.SIGTERM)
     if address is None:
         cpus = config.training.parallel * config.training.threads
         gpus = None if config.training.device == "cuda" else 0  # None: Ray counts this machine's GPUs
@@ -84,6 +86,7 @@ def connect(config, address: str | None) -> str:
             raise PrefstudyError(f"--address {address}: cannot join a Ray cluster there ({error}); "
                                  "start one with: ray start --head") from None
         where = f"Ray cluster at {address}"
+    signal.signal(signal.SIGTERM, handler)
     resources = ray.cluster_resources()
     if config.training.device == "cuda" and resources.get("GPU", 0) < 1:
         ray.shutdown()
