@@ -299,6 +299,9 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
           f"figures in {figures_root() / config.name}/")
 
 
+_TERMINATED = False  # set when SIGTERM, not Ctrl-C, interrupted the run
+
+
 def terminate_as_interrupt(signum: int, frame: object) -> None:
     """SIGTERM (a scheduler, ``timeout``, ``kill``) takes the Ctrl-C path: children stopped,
     one line saying how to resume; exit status 143."""
@@ -306,9 +309,6 @@ def terminate_as_interrupt(signum: int, frame: object) -> None:
     global _TERMINATED
     _TERMINATED = True
     raise KeyboardInterrupt
-
-
-_TERMINATED = False
 
 
 def _interrupted_status() -> int:
