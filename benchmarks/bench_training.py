@@ -114,13 +114,13 @@ def shared_computation_on(name: str) -> None:
         torch.manual_seed(0)
         model = build_model(paper, space.head_sizes, pool, architecture)
         trajectories = torch.unique(queries)
-        data_ = (queries, choices, targets)
-        per_example, per_example_loss = step_time(model, model.forward, pool, data_, 5)
+        batch_data = (queries, choices, targets)
+        per_example, per_example_loss = step_time(model, model.forward, pool, batch_data, 5)
         encoder = encoder_time(model, pool, trajectories, 5)
         line = (f"{architecture} (paper sizes), {name} data, batch {len(index)} = {len(np.unique(train.sequence[index]))} sequences, "
                 f"{len(trajectories)} distinct trajectories, {distinct} distinct inputs: per example {len(index) / per_example:,.0f} examples/s")
         if architecture == "concat":
-            shared, shared_loss = step_time(model, model.forward_shared, pool, data_, 5)
+            shared, shared_loss = step_time(model, model.forward_shared, pool, batch_data, 5)
             line += (f", shared first layer {len(index) / shared:,.0f} examples/s, ratio {per_example / shared:.1f}x "
                      f"(|loss difference| {abs(per_example_loss - shared_loss):.1e})")
         print(line + f"; BiLSTM alone {encoder * 1e3:.0f} of {per_example * 1e3:.0f} ms per step: "

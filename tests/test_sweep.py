@@ -91,7 +91,7 @@ def test_a_failing_task_is_named_and_the_others_finish(chain, tmp_path):
     result = run_chain(chain, "--from", "05", "--to", "05", config=config, command="sweep")
     errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
     assert result.returncode == 2 and len(errors) == 1 and "Traceback" not in result.stderr, result.stderr[-2000:]
-    assert errors[0].startswith("error: 1 of 2 training task(s) failed: distribution_none: ")
+    assert errors[0].startswith("error: 1 of 2 training task(s) failed: distribution_none: "), errors[0]
     assert "checkpoint is damaged" in errors[0]
     assert "train_model distribution_none: FAILED" in result.stdout
     assert (other / "manifest.json").exists()  # the other task finished

@@ -27,6 +27,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import IO
 
 from .artifacts import PROJECT_ROOT, atomic_write_text, data_root, figures_root
 from .config import load_config
@@ -35,7 +36,8 @@ from .stages import STAGES, is_fresh, upstream_problem, variant_names
 
 NOTEBOOKS = PROJECT_ROOT / "notebooks"
 RUNS_ROOT = PROJECT_ROOT / "runs"
-KERNEL_START_TRIES = 3  # a kernel that dies before its first reply is started again
+KERNEL_START_TRIES = 3  # a kernel that fails to start (jupyter_client's two messages below) is started again
+KERNEL_START_FAILURES = ("Kernel died before replying to kernel_info", "Kernel didn't respond in")
 STOP_GRACE_S = 4.0  # how long interrupted kernels get to clean up before they are killed
 
 
@@ -70,9 +72,9 @@ def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_
                 f"{notebook.name} failed in cell {error.exec_count}: {error.ename}: {error.evalue} (executed copy: {output})"
             ) from None
         except RuntimeError as error:
-            # kernels started at the same moment by several processes can race for a TCP port;
-            # the loser dies before its first reply and nothing of the notebook has run yet
-            if "Kernel died before replying to kernel_info" not in str(error) or attempt == KERNEL_START_TRIES - 1:
+            # kernels started at the same moment by several processes can race for a TCP port, or
+            # miss the start-up timeout on a loaded machine; nothing of the notebook has run yet
+            if not any(failure in str(error) for failure in KERNEL_START_FAILURES) or attempt == KERNEL_START_TRIES - 1:
                 raise PrefstudyError(f"{notebook.name}: the kernel did not start ({error}) (executed copy: {output})") from None
 
 
@@ -166,21 +168,37 @@ class RunLock:
             self.handle.close()
 
 
+def start_execute(args: list[str], env: dict[str, str] | None = None, cwd: Path | str = PROJECT_ROOT) -> tuple[subprocess.Popen, IO[str]]:
+    """``python -m prefstudy execute ARGS`` in a child process of its own session, its stderr
+    in a temporary file (a file, not a pipe: a chatty notebook cannot block on it)."""
+    log = tempfile.TemporaryFile(mode="w+")
+    process = subprocess.Popen([sys.executable, "-m", "prefstudy", "execute", *args], cwd=cwd, env=env,
+                               stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
+    return process, log
+
+
+def execute_error(log: IO[str], returncode: int) -> str:
+    """What a finished ``execute`` child reports: its last ``error:`` line; without one (a
+    kernel that died, say) its exit status and the last line it wrote."""
+    log.seek(0)
+    lines = [line.strip() for line in log if line.strip()]
+    errors = [line[len("error: "):] for line in lines if line.startswith("error: ")]
+    if errors:
+        return errors[-1]
+    return f"exited with status {returncode}" + (f" ({lines[-1][:300]})" if lines else "")
+
+
 class Child:
     """One notebook executing in a child process (its own session)."""
 
     def __init__(self, label: str, variant: str | None, args: list[str]) -> None:
         self.label = label
         self.variant = variant
-        self.log = tempfile.TemporaryFile(mode="w+")
         self.started = time.perf_counter()
-        self.process = subprocess.Popen([sys.executable, "-m", "prefstudy", "execute", *args], cwd=PROJECT_ROOT,
-                                        stdout=subprocess.DEVNULL, stderr=self.log, start_new_session=True)
+        self.process, self.log = start_execute(args)
 
     def error(self) -> str:
-        self.log.seek(0)
-        lines = [line[len("error: "):].strip() for line in self.log if line.startswith("error: ")]
-        return lines[-1] if lines else f"exited with status {self.process.returncode}"
+        return execute_error(self.log, self.process.returncode)
 
 
 def _descendants(pid: int) -> list:

@@ -19,9 +19,6 @@ import logging
 import os
 import signal
 import socket
-import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -39,16 +36,14 @@ def execute_task(args: list[str], env: dict[str, str], root: str) -> tuple[int, 
         The exit status, the child's last ``error:`` line (empty when it succeeded), and the
         seconds it ran.
     """
-    from .runner import stop_trees
+    from .runner import execute_error, start_execute, stop_trees
 
     host = socket.gethostname()
     for path in (root, env[DATA_ROOT_ENV]):
         if not Path(path).is_dir():
             return 2, f"node {host}: {path} does not exist there; each node needs the project and the data at the same path", 0.0
     started = time.perf_counter()
-    log = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe: a chatty notebook cannot block on it
-    process = subprocess.Popen([sys.executable, "-m", "prefstudy", "execute", *args], cwd=root, env={**os.environ, **env},
-                               stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
+    process, log = start_execute(args, {**os.environ, **env}, root)
     try:
         # ray.cancel interrupts this thread between bytecodes, not inside a blocking wait: poll
         while process.poll() is None:
@@ -57,12 +52,7 @@ def execute_task(args: list[str], env: dict[str, str], root: str) -> tuple[int, 
         stop_trees([process.pid])
         process.wait()
         raise
-    log.seek(0)
-    lines = [line.strip() for line in log if line.strip()]
-    errors = [line[len("error: "):] for line in lines if line.startswith("error: ")]
-    # without the notebook's own error line (a kernel that died, say), the last line of the traceback
-    fallback = f"exited with status {process.returncode}" + (f" ({lines[-1][:300]})" if lines else "")
-    error = "" if process.returncode == 0 else (errors[-1] if errors else fallback)
+    error = "" if process.returncode == 0 else execute_error(log, process.returncode)
     return process.returncode, error, time.perf_counter() - started
 
 
