@@ -56,7 +56,8 @@ SESSION_PORT ?= 8866
 session: $(STAMP)
 	@test -f data/default/03_simulated_users/costs.npz || { echo "make session: run make reproduce first: the session reads the default run's artifacts"; exit 2; }
 	@echo "Query session: open http://127.0.0.1:$(SESSION_PORT)/ in a browser (Ctrl-C stops the server); answers go to data/default/sessions/"
-	MPLBACKEND=agg $(VENV)/bin/voila notebooks/09_query_session.ipynb --no-browser --port=$(SESSION_PORT) --Voila.ip=127.0.0.1
+	MPLBACKEND=agg $(VENV)/bin/voila notebooks/09_query_session.ipynb --no-browser --port=$(SESSION_PORT) --Voila.ip=127.0.0.1 \
+		'--TagRemovePreprocessor.remove_cell_tags={"reader"}'
 
 paper: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/paper.yaml

@@ -24,23 +24,42 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 
-# What the page must not show, checked in the browser (returns one line per problem).
+# What the page must not show, checked in the browser cell by cell, each scrolled into view
+# (JupyterLab skips the layout of cells out of view); returns one line per problem.
 CURRENT = "[...document.querySelectorAll('.jp-NotebookPanel')].find(p => !p.classList.contains('lm-mod-hidden'))"
-CHECK = """() => {
+CHECK = """async () => {
   const problems = [];
   const root = """ + CURRENT + """;
   if (!root) return ['no notebook is open'];
   const cells = [...root.querySelectorAll('.jp-Notebook .jp-Cell')];
   if (!cells.length || !cells[0].classList.contains('jp-MarkdownCell') || !cells[0].querySelector('h1'))
     problems.push('the first cell is not the notebook heading');
-  for (const e of root.querySelectorAll('.jp-OutputArea-output[data-mime-type="application/vnd.jupyter.stderr"], .jp-RenderedText[data-mime-type="application/vnd.jupyter.error"]'))
-    if (e.closest('.jp-OutputArea-child') && e.textContent.includes('Traceback')) problems.push('an error output: ' + e.textContent.slice(0, 80));
-  for (const td of root.querySelectorAll('.jp-OutputArea table td, .jp-OutputArea table th'))
-    if (['…', '...'].includes(td.textContent.trim())) { problems.push('a table cut with "…"'); break; }
-  for (const img of root.querySelectorAll('.jp-OutputArea img'))
-    if (!(img.complete && img.naturalWidth > 0)) problems.push('an image that did not load');
+  const tab = document.querySelector('.lm-DockPanel .lm-TabBar-tab.lm-mod-current');
+  if (tab && tab.classList.contains('jp-mod-dirty')) problems.push('the notebook shows as modified on open');
+  for (const [n, cell] of cells.entries()) {
+    cell.scrollIntoView({block: 'start'});
+    await new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)));
+    const source = cell.querySelector('.jp-InputArea .cm-content')?.textContent || '';
+    const where = `cell ${n + 1}`;
+    if (cell.classList.contains('jp-CodeCell') && /save_figure\(/.test(source) && !cell.querySelector('.jp-OutputArea img'))
+      problems.push(`${where} saves a figure but shows no image`);
+    for (const e of cell.querySelectorAll('.jp-OutputArea-output[data-mime-type="application/vnd.jupyter.stderr"]'))
+      problems.push(`${where}: a stderr output: ` + e.textContent.slice(0, 60));
+    for (const td of cell.querySelectorAll('.jp-OutputArea table td, .jp-OutputArea table th'))
+      if (['…', '...'].includes(td.textContent.trim())) { problems.push(`${where}: a table cut with "…"`); break; }
+    for (const img of cell.querySelectorAll('.jp-OutputArea img'))
+      if (!(img.complete && img.naturalWidth > 0)) problems.push(`${where}: an image that did not load`);
+    for (const table of cell.querySelectorAll('.jp-OutputArea-output table')) {
+      const area = table.closest('.jp-OutputArea-output');
+      const wide = table.getBoundingClientRect().width, room = area.getBoundingClientRect().width;
+      if (wide > room + 1 && !/scroll(s)? sideways/.test(area.textContent))
+        problems.push(`${where}: a table ${Math.round(wide)} px wide in an output area of ${Math.round(room)} px`);
+    }
+  }
   return problems;
 }"""
+SIZES = {"1600x1000": (1600, 1000), "1366x768": (1366, 768)}
+SCREENSHOTS = ROOT / "runs/screenshots"  # the test's artifacts (not committed; runs/ is ignored)
 
 
 def free_port() -> int:
@@ -55,8 +74,8 @@ def lab(tmp_path_factory):
     root = tmp_path_factory.mktemp("lab")
     shutil.copytree(ROOT / "notebooks", root / "notebooks")
     fixture = json.loads(NOTEBOOKS[0].read_text())
-    fixture["cells"] = [fixture["cells"][0], cut_table_cell()]
-    (root / "notebooks/cut_table.ipynb").write_text(json.dumps(fixture))
+    fixture["cells"] = [fixture["cells"][0], *fault_cells()]
+    (root / "notebooks/faults.ipynb").write_text(json.dumps(fixture))
     port = free_port()
     server = subprocess.Popen(
         [sys.executable, "-m", "jupyter", "lab", "--no-browser", f"--port={port}", "--ServerApp.ip=127.0.0.1", "--allow-root",
@@ -82,16 +101,26 @@ def lab(tmp_path_factory):
     server.wait(timeout=20)
 
 
-def cut_table_cell() -> dict:
-    """A 100-row DataFrame shown plainly: pandas cuts it to its first and last rows and a row of "..."."""
+def fault_cells() -> list[dict]:
+    """What the check must catch: a 100-row DataFrame cut to "..." by pandas, a table far wider
+    than any window, a stderr output, and a cell that saves a figure but shows none."""
     import pandas as pd
 
     frame = pd.DataFrame({"a": range(100), "b": range(100)})
     with pd.option_context("display.max_rows", 10):
-        html = frame._repr_html_()
-    return {"cell_type": "code", "execution_count": 1, "id": "cut", "metadata": {}, "source": ["frame"],
-            "outputs": [{"output_type": "execute_result", "execution_count": 1, "metadata": {},
-                         "data": {"text/html": html, "text/plain": "frame"}}]}
+        cut = frame._repr_html_()
+    wide = pd.DataFrame([[f"value {i}" for i in range(60)]]).to_html()
+
+    def cell(number: int, source: str, outputs: list[dict]) -> dict:
+        return {"cell_type": "code", "execution_count": number, "id": f"fault{number}", "metadata": {}, "source": [source],
+                "outputs": outputs}
+
+    def html(number: int, text: str) -> dict:
+        return {"output_type": "execute_result", "execution_count": number, "metadata": {}, "data": {"text/html": text, "text/plain": "frame"}}
+
+    return [cell(1, "frame", [html(1, cut)]), cell(2, "wide", [html(2, wide)]),
+            cell(3, "noisy()", [{"output_type": "stream", "name": "stderr", "text": ["100%|##########| 3/3\n"]}]),
+            cell(4, "save_figure(fig, figures / 'x.png')", [])]
 
 
 def expected_counts(path: Path) -> tuple[int, int]:
@@ -108,12 +137,16 @@ def expected_counts(path: Path) -> tuple[int, int]:
     return len(cells), outputs
 
 
-def open_notebook(browser, url: str, path: Path):
-    """Open a notebook and wait until every cell and every output is rendered."""
+def open_notebook(browser, url: str, path: Path, size: tuple[int, int] = (1600, 1000)):
+    """Open a notebook with the file browser open, and wait until every cell and every output
+    is rendered."""
     cells, outputs = expected_counts(path)
-    page = browser.new_page(viewport={"width": 1600, "height": 1000})
+    page = browser.new_page(viewport={"width": size[0], "height": size[1]})
     page.goto(f"{url}/lab/tree/notebooks/{path.name}?reset", wait_until="domcontentloaded")  # ?reset: no other notebook open
     page.wait_for_function(f"() => ({CURRENT})?.querySelectorAll('.jp-Cell').length >= {cells}", timeout=90_000)
+    if not page.locator("#filebrowser").is_visible():  # a reader keeps it open
+        page.locator(".jp-SideBar.jp-mod-left .lm-TabBar-tab[data-id='filebrowser']").click()
+        page.wait_for_selector("#filebrowser", state="visible")
     # JupyterLab renders cells lazily as they scroll into view: walk the notebook until all outputs are there
     page.wait_for_function(f"""async () => {{
       const root = {CURRENT};
@@ -126,29 +159,38 @@ def open_notebook(browser, url: str, path: Path):
     return page
 
 
+@pytest.mark.parametrize("size", SIZES, ids=str)
 @pytest.mark.parametrize("notebook", NOTEBOOKS, ids=lambda p: p.stem)
-def test_every_committed_notebook_reads_whole(lab, notebook):
+def test_every_committed_notebook_reads_whole(lab, notebook, size):
     url, browser, _ = lab
-    page = open_notebook(browser, url, notebook)
+    page = open_notebook(browser, url, notebook, SIZES[size])
     try:
-        assert page.evaluate(CHECK) == []
-        if notebook.stem.startswith("06"):
-            page.set_viewport_size({"width": 3000, "height": 1400})  # Table I whole, without a scroll bar
+        problems = page.evaluate(CHECK)
+        SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+        page.evaluate(f"() => ({CURRENT}).querySelector('.jp-Cell').scrollIntoView()")
+        page.wait_for_timeout(200)
+        page.screenshot(path=str(SCREENSHOTS / f"{notebook.stem}_{size}.png"))
+        assert problems == []
+        if notebook.stem.startswith("06") and size == "1600x1000":
             no = page.get_by_role("button", name="No", exact=True)  # JupyterLab's "notified about news?" toast
             if no.count():
                 no.first.click()
-            page.wait_for_timeout(300)
-            table = page.locator(".jp-NotebookPanel:not(.lm-mod-hidden) .jp-Cell", has=page.locator("table", has_text="Single Target")).first
+            table = page.locator(".jp-NotebookPanel:not(.lm-mod-hidden) .jp-Cell", has=page.locator("table caption", has_text="TPR")).first
             table.scroll_into_view_if_needed()
+            page.wait_for_timeout(300)
             table.screenshot(path=str(ROOT / "figures/default/notebook06_table1.png"))
     finally:
         page.close()
 
 
-def test_the_check_fails_on_a_cut_table(lab):
+def test_the_check_catches_each_fault(lab):
     url, browser, root = lab
-    page = open_notebook(browser, url, root / "notebooks/cut_table.ipynb")
+    page = open_notebook(browser, url, root / "notebooks/faults.ipynb", SIZES["1366x768"])
     try:
-        assert 'a table cut with "…"' in page.evaluate(CHECK)
+        problems = "\n".join(page.evaluate(CHECK))
     finally:
         page.close()
+    assert 'cell 2: a table cut with "…"' in problems
+    assert "cell 3: a table" in problems and "px wide in an output area of" in problems
+    assert "cell 4: a stderr output" in problems
+    assert "cell 5 saves a figure but shows no image" in problems

@@ -39,7 +39,8 @@ def voila(chain):
     port = free_port()
     env = {**os.environ, "MPLBACKEND": "agg"}  # chain's PREFSTUDY_DATA / _FIGURES are set by its fixture
     server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), "notebooks/09_query_session.ipynb", "--no-browser",
-                               f"--port={port}", "--Voila.ip=127.0.0.1"], cwd=ROOT, env=env,
+                               f"--port={port}", "--Voila.ip=127.0.0.1", '--TagRemovePreprocessor.remove_cell_tags={"reader"}'],
+                              cwd=ROOT, env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 90
     while time.time() < deadline:  # until the server answers
@@ -82,6 +83,7 @@ def test_a_participant_answers_ten_queries(voila):
         page = browser.new_page(viewport={"width": 1440, "height": 1000})
         page.goto(url + "?config=configs/smoke.yaml", timeout=120_000)
         wait_for_query(page, 1)
+        assert "participants' page" not in page.inner_text("body")  # the reader's cell (tag "reader") is left out
         session_id, pair = shown(page)
         page.get_by_role("button", name=answer_for(costs, choice.tau, pair), exact=True).dblclick()
         wait_for_query(page, 2)

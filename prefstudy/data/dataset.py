@@ -261,12 +261,11 @@ def split_table(folder: Path, config: StudyConfig) -> pd.DataFrame:
 def example_queries(split: DatasetSplit, trajectories: tuple, space: PreferenceSpace, count: int) -> list[tuple]:
     """The first ``count`` queries of the split's first example, with the question and the
     noise-free user's answer: (trajectory a, trajectory b, title) for :func:`figures.query_figure`."""
-    from .users import CHOICE_NAMES
-
     user = int(split.example_preference[0])
     out = []
     for q in range(min(count, split.queries.shape[1])):
         a, b = split.queries[split.example_sequence[0], q]
-        answer = CHOICE_NAMES[int(split.choices(None)[0, q])]
-        out.append((trajectories[a], trajectories[b], f"Which would you prefer?  A user who wants {space.label(user)}: {answer}"))
+        answer = ("prefers A", "prefers B", "has no preference")[int(split.choices(None)[0, q])]
+        out.append((trajectories[a], trajectories[b],
+                    f"Query {q + 1}: which do you prefer?  A user who wants {space.words(user)} {answer}."))
     return out

@@ -161,7 +161,7 @@ def _png(fig) -> bytes:
     import matplotlib.pyplot as plt
 
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=90)
+    fig.savefig(buffer, format="png", dpi=160)  # crisp at its shown size on a 2x screen too
     plt.close(fig)
     return buffer.getvalue()
 
@@ -195,10 +195,13 @@ def session_widgets(session: QuerySession, pool, space):
     import ipywidgets as w
     import matplotlib.pyplot as plt
 
-    from ..evaluation.figures import draw_storyboard
+    from ..evaluation.storyboard import PANEL_WIDTH, draw_storyboard, storyboard_height
 
-    def storyboard(trajectory_id: int, title: str) -> bytes:
-        fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    def storyboard(trajectory_id: int, title: str, beside: int | None = None) -> bytes:
+        """One storyboard, as tall as the pair it is shown in needs (one scale for A and B)."""
+        shown = [pool.trajectories[i] for i in (trajectory_id, beside) if i is not None]
+        fig, ax = plt.subplots(figsize=(PANEL_WIDTH, storyboard_height(shown)))
+        fig.subplots_adjust(left=0.01, right=0.99, bottom=0.01, top=0.93)
         draw_storyboard(ax, pool.trajectories[trajectory_id], title)
         return _png(fig)
 
@@ -222,7 +225,7 @@ def session_widgets(session: QuerySession, pool, space):
         if not done:
             a, b = session.current_pair()
             number = len(session.session.answers) + 1
-            left.value, right.value = storyboard(a, "A"), storyboard(b, "B")
+            left.value, right.value = storyboard(a, "A", b), storyboard(b, "B", a)
             caption.value = f"<small data-pair='{a},{b}'>session {session.session.session_id} · A: trajectory {a} · B: trajectory {b}</small>"
             for button in buttons.values():
                 button.disabled = False

@@ -99,3 +99,26 @@ def consistent_set_sizes(codes: np.ndarray) -> np.ndarray:
         (1: identifiable from the sequence).
     """
     return (codes[:, :, None] == codes[:, None, :]).sum(axis=2)
+
+
+def distinct_pmf_examples(heads: list[np.ndarray], sizes: np.ndarray, count: int) -> np.ndarray:
+    """The first ``count`` examples whose PMF target is not one-hot (|C_m| > 1) and differs
+    from every earlier one's, for showing a few different targets.
+
+    Args:
+        heads: N arrays, array n of shape (M, |P^n|): each example's target per head.
+        sizes: shape (M,), |C_m|.
+
+    Returns:
+        Shape (≤ count,): example indices, in order.
+    """
+    chosen: list[int] = []
+    seen: set[bytes] = set()
+    for m in np.flatnonzero(np.asarray(sizes) > 1):
+        key = np.concatenate([np.round(np.asarray(h[m], dtype=np.float64), 6) for h in heads]).tobytes()
+        if key not in seen:
+            seen.add(key)
+            chosen.append(int(m))
+            if len(chosen) == count:
+                break
+    return np.array(chosen, dtype=np.int64)

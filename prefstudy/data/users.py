@@ -54,6 +54,9 @@ class ChoiceModel:
     kappa: float = 1.0
     kind: str = "three_outcome"
 
+    def __str__(self) -> str:
+        return f"{self.kind.replace('_', '-')} choice model, κ = {self.kappa:.3f}, τ = {self.tau:g}"
+
     def probabilities(self, cost_a: np.ndarray, cost_b: np.ndarray, beta: float | None) -> np.ndarray:
         """:func:`choice_probabilities` of this model, shape S + (3,)."""
         return choice_probabilities(cost_a, cost_b, beta, self.tau, self.kappa, self.kind)

@@ -321,3 +321,60 @@ def learned_curves(config, runs: dict, pool: QueryPool, trajectories: tuple, spa
                 rows.append({"model": name, "strategy": strategy, "beta": beta, "queries": step,
                              "TPR": float((space.index_of(values) == sessions.true).mean())})
     return pd.DataFrame(rows, columns=["model", "strategy", "beta", "queries", "TPR"])
+
+
+def active_findings(curves, needed, learned, queries: int) -> str:
+    """What notebook 07 found, in words with its numbers (markdown), from
+    :func:`study_curves`' curves, :func:`queries_needed` and :func:`learned_curves`."""
+    from .table import BETA_MD
+
+    tpr = curves[(curves.metric == "TPR") & (curves.queries == queries)].set_index(["strategy", "beta", "assumed"]).estimate
+    matched = [b for b in ("none", "10", "1", "0.5") if any(k[1] == b and k[2] == b for k in tpr.index)]
+    strategies = list(dict.fromkeys(k[0] for k in tpr.index))
+    lines = []
+    for beta in matched:
+        by = {s: float(tpr[(s, beta, beta)]) for s in strategies if (s, beta, beta) in tpr.index}
+        best = max(by, key=by.get)
+        lines.append(f"- **Users at β = {BETA_MD[beta]}:** after {queries} queries the MAP's TPR is "
+                     + ", ".join(f"{s.replace('_', ' ')} {v:.3f}" for s, v in by.items())
+                     + f"; the best is {best.replace('_', ' ')} ({by[best] - by.get('random', by[best]):+.3f} against random).")
+    clean = needed[(needed["β (users)"] == "none") & (needed["β (assumed)"] == "none")]
+    if len(clean):
+        target = float(clean["target TPR"].iloc[0])
+        lines.append(f"- **Queries needed** to reach {target:.3f} (90% of random's TPR after {queries}, noise-free users): "
+                     + ", ".join(f"{s.replace('_', ' ')} {n}" for s, n in clean[["strategy", "queries needed"]].itertuples(index=False, name=None))
+                     + ".")
+    pairs = [(a, b) for i, a in enumerate(strategies) for b in strategies[i + 1:]]
+    for a, b in pairs:
+        left = curves[(curves.strategy == a) & (curves.metric == "TPR")].estimate.to_numpy()
+        right = curves[(curves.strategy == b) & (curves.metric == "TPR")].estimate.to_numpy()
+        if len(left) == len(right) and len(left) and float(np.abs(left - right).max()) < 1e-9:
+            lines.append(f"- **{a.replace('_', ' ')} and {b.replace('_', ' ')} give identical curves** in every case: they "
+                         "asked the same queries (both are maximised by the pair whose predicted answer is most uncertain, "
+                         "here always the same pair). Their lines coincide in the figure.")
+    for beta, assumed in dict.fromkeys((k[1], k[2]) for k in tpr.index if k[1] != k[2]):
+        changes = {s: (float(tpr[(s, beta, beta)]), float(tpr[(s, beta, assumed)])) for s in strategies
+                   if (s, beta, beta) in tpr.index and (s, beta, assumed) in tpr.index}
+        if not changes:
+            continue
+        text = ", ".join(f"{s.replace('_', ' ')} {right:.3f} (right β: {ok:.3f})" for s, (ok, right) in changes.items())
+        lines.append(f"- **Misspecified: users at β = {BETA_MD[beta]}, the robot assuming β = {BETA_MD[assumed]}:** {text}.")
+        gains = {s: wrong - ok for s, (ok, wrong) in changes.items()}
+        s = max(gains, key=gains.get)
+        if gains[s] > 0.05:
+            lines.append(f"  *Surprising:* assuming the wrong β = {BETA_MD[assumed]} lifts {s.replace('_', ' ')} from "
+                         f"{changes[s][0]:.3f} to {changes[s][1]:.3f}. A likely reason, not tested here: at the right β the "
+                         "predicted answers of all pairs are close to uniform, so the criterion ranks pairs by their noise "
+                         "rather than by what they tell apart; the sharper likelihood of a larger β ranks them by the "
+                         "preferences they separate, while the posterior update still uses that same likelihood.")
+    if len(learned):
+        last = learned[learned.queries == learned.groupby("model").queries.transform("max")]
+        for model, part in last.groupby("model", sort=False):
+            table = part.pivot_table(index="strategy", columns="beta", values="TPR")
+            if "random" not in table.index:
+                continue
+            shifts = (table.drop(index="random") - table.loc["random"]).stack()
+            lines.append(f"- **{model} on active queries:** its TPR changes by {shifts.min():+.3f} to {shifts.max():+.3f} "
+                         "against random queries (over strategies and β), the effect of asking it queries unlike its "
+                         "training data.")
+    return "\n".join(lines)

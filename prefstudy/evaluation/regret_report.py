@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from .table import estimate_table
+from .table import BETA_MD, beta_columns, estimate_table
 
 REFERENCES = ("true preference", "hard goal only", "random trajectory")
 
@@ -24,7 +24,7 @@ def regret_table(rows: pd.DataFrame) -> pd.DataFrame:
 def table_markdown(table: pd.DataFrame) -> str:
     """A (metric, beta_eval) x predictor table as GitHub markdown, predictors as rows."""
     frame = table.T
-    header = ["predictor", *(f"{m} β={'∅' if b == 'none' else b}" for m, b in frame.columns)]
+    header = ["predictor", *(f"{m} β = {b}" for m, b in frame.columns)]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join([str(name), *map(str, row)]) + " |" for name, row in frame.iterrows()]
     return "\n".join(lines) + "\n"
@@ -37,9 +37,9 @@ def expected_versus_map(rows: pd.DataFrame, posterior: str = "Bayes-optimal") ->
     out = []
     for beta in dict.fromkeys(rows.beta_eval):
         mapped, expected = (float(regret_rows[(f"{posterior} ({kind} plan)", beta)]) for kind in ("MAP", "expected-cost"))
-        out.append({"β_eval": beta, "MAP plan": round(mapped, 4), "expected-cost plan": round(expected, 4),
+        out.append({"β_eval": BETA_MD[beta], "MAP plan": round(mapped, 4), "expected-cost plan": round(expected, 4),
                     "expected ≤ MAP": expected <= mapped})
-    return pd.DataFrame(out)
+    return pd.DataFrame(out).set_index("β_eval")
 
 
 def checked_summary(rows: pd.DataFrame, agreement: pd.DataFrame, versus: pd.DataFrame) -> tuple[str, dict]:
@@ -49,6 +49,39 @@ def checked_summary(rows: pd.DataFrame, agreement: pd.DataFrame, versus: pd.Data
     means = rows[rows.metric == "regret"].pivot_table(index="model", columns="beta_eval", values="estimate")
     checked = [p for p in predictor_order(rows) if p in REFERENCES or p.startswith(("PR", "Bayes-optimal"))]
     exact = agreement[agreement.posterior == "Bayes-optimal"]
-    summary = {"expected_le_map": dict(zip(versus["β_eval"], versus["expected ≤ MAP"].astype(bool))),
+    # the manifest keeps the machine labels ("none"); the tables show ∅
+    summary = {"expected_le_map": dict(zip(dict.fromkeys(rows.beta_eval), versus["expected ≤ MAP"].astype(bool))),
                "symk_agreement_exact_posterior": round(float(exact.agree.mean()), 3)}
-    return means.loc[checked, list(dict.fromkeys(rows.beta_eval))].round(2).to_string(), summary
+    return beta_columns(means.loc[checked]).round(2).to_string(), summary
+
+
+def closed_loop_findings(rows: pd.DataFrame, agreement: pd.DataFrame, versus: pd.DataFrame) -> str:
+    """What notebook 08 found, in words with its numbers (markdown): the best and worst
+    predictors, MAP against expected-cost plans, and where SymK beat the pool."""
+    normalised = rows[rows.metric == "normalised regret"].pivot_table(index="model", columns="beta_eval", values="estimate")
+    zero = rows[rows.metric == "zero regret"].pivot_table(index="model", columns="beta_eval", values="estimate")
+    predictors = [p for p in predictor_order(rows) if p not in REFERENCES]
+    lines = []
+    for beta in [b for b in ("none", "10", "1", "0.5") if b in normalised.columns]:
+        column = normalised.loc[predictors, beta]
+        best, worst = column.idxmin(), column.idxmax()
+        lines.append(f"- **Users at β = {BETA_MD[beta]}:** the lowest mean normalised regret is {best}'s ({column[best]:.3f}; "
+                     f"{zero.loc[best, beta]:.0%} of users at zero regret), the highest {worst}'s ({column[worst]:.3f}). "
+                     f"A random trajectory gives {normalised.loc['random trajectory', beta]:.3f}, the hard goal alone "
+                     f"{normalised.loc['hard goal only', beta]:.3f}.")
+    pays = versus[versus["expected ≤ MAP"]]
+    lines.append(f"- **Planning with the whole posterior** (the exact one): the expected-cost plan's mean regret is at most "
+                 f"the MAP plan's at {len(pays)} of {len(versus)} noise levels ("
+                 + ", ".join(f"β = {b}: {r['expected-cost plan']:.3f} against {r['MAP plan']:.3f}" for b, r in versus.iterrows()) + ").")
+    better = agreement[agreement["SymK objective"] < agreement["pool argmin objective"]]
+    text = (f"- **SymK against the pool:** on {len(agreement)} sampled expected-cost problems SymK's plan and the pool's "
+            f"best agree on {agreement.agree.mean():.0%}; SymK's is never worse")
+    if len(better):
+        cases = "; ".join(f"{r['problem']} ({r['posterior']}, β = {BETA_MD.get(str(r['beta_eval']), r['beta_eval'])}): "
+                          f"{r['SymK objective']} against {r['pool argmin objective']}" for _, r in better.iterrows())
+        text += (f", and strictly better on {len(better)} ({cases}): there the pool holds no optimal plan, and planning "
+                 "beyond the pool pays.")
+    else:
+        text += "; the pool held an optimal plan for every sampled problem."
+    lines.append(text)
+    return "\n".join(lines)

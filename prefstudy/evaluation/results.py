@@ -11,7 +11,8 @@ from matplotlib.figure import Figure
 
 from ..chain.artifacts import atomic_write_text, read_manifest, stage_dir
 from ..chain.config import StudyConfig
-from .table import BETA_ORDER, EXTENSION_COLUMNS, TABLE1_COLUMNS, table1_latex, table1_markdown
+from .figures import styled
+from .table import BETA_MD, BETA_ORDER, EXTENSION_COLUMNS, TABLE1_COLUMNS, beta_columns, table1_latex, table1_markdown
 
 
 def gather_rows(config: StudyConfig) -> tuple[pd.DataFrame, list[str]]:
@@ -29,11 +30,12 @@ def gather_rows(config: StudyConfig) -> tuple[pd.DataFrame, list[str]]:
 
 
 def bayes_ratio(rows: pd.DataFrame) -> pd.DataFrame:
-    """Each model's TPR divided by the Bayes-optimal TPR at the same beta_eval."""
-    tpr = rows[rows.metric == "TPR"].pivot_table(index="beta_eval", columns="model", values="estimate")
-    ratio = tpr.div(tpr["Bayes-optimal"], axis=0)
-    order = [m for _, _, m in (*TABLE1_COLUMNS, *EXTENSION_COLUMNS[:-1]) if m in ratio.columns]
-    return ratio.loc[[b for b in BETA_ORDER if b in ratio.index], order].round(3)
+    """Each model's TPR divided by the Bayes-optimal TPR at the same beta_eval: one row per
+    model, one column per beta_eval."""
+    tpr = rows[rows.metric == "TPR"].pivot_table(index="model", columns="beta_eval", values="estimate")
+    ratio = tpr.div(tpr.loc["Bayes-optimal"], axis=1)
+    order = [m for _, _, m in (*TABLE1_COLUMNS, *EXTENSION_COLUMNS[:-1]) if m in ratio.index and m != "Bayes-optimal"]
+    return beta_columns(ratio.loc[order]).rename_axis(index="model")
 
 
 def write_table1(cells: pd.DataFrame, folders: list[Path], stem: str = "table1", columns: tuple = TABLE1_COLUMNS) -> str:
@@ -48,46 +50,63 @@ def write_table1(cells: pd.DataFrame, folders: list[Path], stem: str = "table1",
     return markdown
 
 
+@styled
 def heatmap_figure(cells: pd.DataFrame) -> Figure:
-    """TPR and AOR, beta_eval x model, as two seaborn heatmaps."""
+    """TPR and AOR, beta_eval x model, as two heatmaps. The colour scale spans the paper's
+    learned models (0 to their largest value): the baselines, far above them, saturate, and
+    their annotations say their value."""
     import seaborn as sns
 
-    labels = {m: (g.replace("†", "").replace("‡", "") + ("" if b == "N/A" else f" {b}")) for g, b, m in TABLE1_COLUMNS}
-    fig, axes = plt.subplots(1, 2, figsize=(13, 3.6))
+    labels = {m: (g.replace("†", "").replace("‡", "") + ("" if b == "N/A" else f" {BETA_MD[b]}")) for g, b, m in TABLE1_COLUMNS}
+    learned = cells[cells.model.isin([m for _, _, m in TABLE1_COLUMNS[:11]])].estimate
+    top = float(np.ceil((learned.max() if learned.notna().any() else 1.0) * 20) / 20)
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6.4))
     for ax, metric in zip(axes, ("TPR", "AOR")):
         part = cells[cells.metric == metric].pivot_table(index="beta_eval", columns="model", values="estimate", dropna=False)
-        part = part.reindex(index=list(BETA_ORDER), columns=[m for _, _, m in TABLE1_COLUMNS])
-        sns.heatmap(part.rename(columns=labels), annot=True, fmt=".2f", vmin=0, vmax=1, cmap="viridis", ax=ax,
-                    annot_kws={"fontsize": 6}, cbar=metric == "AOR")
-        ax.set_title(metric)
+        part = part.reindex(index=list(BETA_ORDER), columns=[m for _, _, m in TABLE1_COLUMNS]).rename(index=BETA_MD)
+        sns.heatmap(part.rename(columns=labels), annot=True, fmt=".2f", vmin=0, vmax=top, cmap="viridis", ax=ax,
+                    annot_kws={"fontsize": 8}, cbar_kws={"extend": "max", "label": f"{metric} (scale 0–{top:.2f})"})
+        ax.set_title(f"{metric}: colours span the learned models; the baselines saturate")
         ax.set_xlabel("")
         ax.set_ylabel("β_eval")
-        ax.tick_params(axis="x", labelsize=7)
+        ax.tick_params(axis="x", rotation=40)
+        for tick in ax.get_xticklabels():
+            tick.set_horizontalalignment("right")
     fig.tight_layout()
     return fig
 
 
-def seen_unseen(rows: pd.DataFrame) -> pd.DataFrame:
-    """TPR on test preferences seen and unseen in training, per model and beta_eval."""
-    part = rows[rows.metric.isin(["TPR", "TPR seen", "TPR unseen"])]
-    return part.pivot_table(index=["model", "beta_eval"], columns="metric", values="estimate").round(3)
-
+def seen_unseen(rows: pd.DataFrame) -> pd.DataFrame | str:
+    """TPR on test preferences seen and unseen in training, per model (rows) and beta_eval;
+    a sentence instead when no test preference was seen in training (then TPR unseen is TPR)."""
+    part = rows[rows.metric.isin(["TPR seen", "TPR unseen"])]
+    seen = part[part.metric == "TPR seen"].dropna(subset=["estimate"])
+    if seen.empty:
+        return ("No test preference occurs in training under this split, so *TPR unseen* equals TPR in every cell and "
+                "*TPR seen* is undefined: the table of the two is not shown.")
+    table = part.pivot_table(index="model", columns=["metric", "beta_eval"], values="estimate")
+    return beta_columns(table)
 
 
 def ceiling_table(rows: pd.DataFrame) -> pd.DataFrame:
-    """Each trained model's TPR beside two ceilings at the same beta_eval: the Bayes-optimal
-    predictor with the true beta_eval, and with the model's own beta_train (misspecified
-    wherever beta_train != beta_eval)."""
+    """Each trained model's TPR beside the ceiling it could reach with its own beta_train:
+    the Bayes-optimal predictor that assumes beta_train (misspecified wherever beta_train !=
+    beta_eval); the first row is the Bayes-optimal predictor with the true beta_eval.
+    Rows: models; columns: (quantity, beta_eval)."""
     tpr = rows[rows.metric == "TPR"].set_index(["model", "beta_eval"]).estimate
-    out = []
+    best = {b: tpr.get(("Bayes-optimal", b)) for b in BETA_ORDER}  # its own ceiling, in both columns
+    out = [{"model": "Bayes-optimal (true β)", **{(q, b): v for q in ("TPR", "ceiling at β_train") for b, v in best.items()}}]
     for model in [m for _, _, m in (*TABLE1_COLUMNS[:11], *EXTENSION_COLUMNS[:-1]) if m in tpr.index.get_level_values(0)]:
         beta_train = model.rpartition("_")[2]
+        row = {"model": model}
         for beta_eval in BETA_ORDER:
             assumed = "Bayes-optimal" if beta_train == beta_eval else f"Bayes-optimal (assumes β={beta_train})"
-            out.append({"model": model, "beta_eval": beta_eval, "TPR": tpr.get((model, beta_eval)),
-                        "Bayes-optimal (true β)": tpr.get(("Bayes-optimal", beta_eval)),
-                        "Bayes-optimal (β_train)": tpr.get((assumed, beta_eval))})
-    return pd.DataFrame(out).set_index(["model", "beta_eval"]).round(3)
+            row[("TPR", beta_eval)] = tpr.get((model, beta_eval))
+            row[("ceiling at β_train", beta_eval)] = tpr.get((assumed, beta_eval))
+        out.append(row)
+    frame = pd.DataFrame(out).set_index("model")
+    frame.columns = pd.MultiIndex.from_tuples(frame.columns, names=["", "beta_eval"])
+    return beta_columns(frame.astype(float))
 
 
 def split_comparison(rows: dict[str, pd.DataFrame], metric: str = "TPR") -> pd.DataFrame:
@@ -134,24 +153,56 @@ def selection_table(studies: dict[str, StudyConfig]) -> pd.DataFrame | None:
     return pd.concat(frames).set_index(["model", "split", "rule"]).drop(columns="step").round(3)
 
 
+@styled
+def selection_view(selection: pd.DataFrame) -> pd.DataFrame:
+    """:func:`selection_table` for reading: one row per model; per split, the epoch each rule
+    kept and that state's test TPR at beta_eval = ∅."""
+    frame = selection.reset_index()
+    frame["rule"] = frame["rule"].map({"loss": "loss rule", "tpr": "TPR rule"}).fillna(frame["rule"])
+    wide = frame.pivot_table(index="model", columns=["split", "rule"], values=["epoch", "TPR none"])
+    wide = wide.reorder_levels([1, 0, 2], axis=1)
+    splits = list(dict.fromkeys(frame.split))
+    order = [(s, q, r) for s in splits for q in ("epoch", "TPR none") for r in ("loss rule", "TPR rule") if (s, q, r) in wide.columns]
+    out = wide[order]
+    out.columns = pd.MultiIndex.from_tuples([(s, "kept epoch" if q == "epoch" else "test TPR, β_eval = ∅", r) for s, q, r in order],
+                                            names=["split", "", "rule"])
+    models = [m for _, _, m in TABLE1_COLUMNS if m in out.index]
+    return out.loc[models]
+
+
 def split_figure(table: pd.DataFrame) -> Figure:
     """TPR under the two splits per model, one panel per beta_eval (from split_comparison)."""
     names = [c for c in table.columns if "−" not in c]
     levels = [b for b in BETA_ORDER if b in table.index.get_level_values(1)]
-    fig, axes = plt.subplots(1, len(levels), figsize=(3.4 * len(levels), 3.8), sharey=True)
-    for ax, beta in zip(np.atleast_1d(axes), levels):
+    fig, axes = plt.subplots(1, len(levels), figsize=(3.4 * len(levels), 0.22 * len(table) / max(len(levels), 1) + 1.8),
+                             sharey=True, squeeze=False)
+    for ax, beta in zip(axes[0], levels):
         part = table.xs(beta, level="beta_eval")
         y = np.arange(len(part))
         for k, name in enumerate(names):
             ax.barh(y + (k - 0.5) * 0.4, part[name], height=0.4, label=name)
-        ax.set_yticks(y, part.index, fontsize=7)
+        ax.set_yticks(y, part.index)
         ax.set_xlim(0, 1)
-        ax.set_title(f"β_eval = {beta}", fontsize=9)
+        ax.set_title(f"β_eval = {BETA_MD[beta]}")
         ax.set_xlabel("TPR")
-        ax.invert_yaxis()
-    np.atleast_1d(axes)[0].legend(fontsize=7, title="split", title_fontsize=7)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0, 0].invert_yaxis()
+    axes[0, 0].legend(title="split", loc="lower right")
     fig.tight_layout()
     return fig
+
+
+def split_view(table: pd.DataFrame) -> pd.DataFrame:
+    """:func:`split_comparison` for reading: one row per model, per beta_eval each split's
+    TPR and their difference."""
+    wide = table.unstack("beta_eval")
+    wide = wide.reindex(index=list(dict.fromkeys(table.index.get_level_values(0))))
+    wide.columns = wide.columns.set_names(["", "beta_eval"])
+    ordered = [(c, b) for b in BETA_ORDER for c in table.columns if (c, b) in wide.columns]
+    out = wide[ordered]
+    out.columns = pd.MultiIndex.from_tuples([(f"β_eval = {BETA_MD[b]}", c) for c, b in ordered], names=["", "split"])
+    return out.rename_axis(index="model")
+
 
 def robustness_table(matched: pd.DataFrame, other: pd.DataFrame, models: list[str], names: tuple[str, str]) -> pd.DataFrame:
     """TPR of the same models trained and evaluated on data of two choice models (matched
@@ -159,7 +210,7 @@ def robustness_table(matched: pd.DataFrame, other: pd.DataFrame, models: list[st
     out = []
     for model in models:
         beta = model.rpartition("_")[2]
-        row = {"model": model, "β": beta}
+        row = {"model": model, "β": BETA_MD[beta]}
         for rows, name in ((matched, names[0]), (other, names[1])):
             tpr = rows[rows.metric == "TPR"].set_index(["model", "beta_eval"]).estimate
             row[f"TPR ({name})"] = tpr.get((model, beta))

@@ -7,10 +7,42 @@ import pandas as pd
 BETA_ORDER = ("none", "10", "1", "0.5")
 
 
+def number(value: float) -> str:
+    """The one way every table writes a number (three decimals, correctly rounded; the
+    notebooks' pandas tables use it too, through ``display.float_format``)."""
+    return "--" if pd.isna(value) else f"{value:.3f}"
+
+
 def format_cell(estimate: float, low: float, high: float) -> str:
     if pd.isna(low):
-        return f"{estimate:.3f}"
-    return f"{estimate:.3f} [{low:.3f}, {high:.3f}]"
+        return number(estimate)
+    return f"{number(estimate)} [{number(low)}, {number(high)}]"
+
+
+def beta_columns(table: pd.DataFrame, name: str = "β_eval") -> pd.DataFrame:
+    """A table whose columns (or last column level) are beta labels, in the one order
+    (∅, 10, 1, 0.5) and the one spelling (∅), the column axis named ``name``."""
+    if isinstance(table.columns, pd.MultiIndex):
+        keys = sorted(table.columns, key=lambda k: (list(dict.fromkeys(c[:-1] for c in table.columns)).index(k[:-1]),
+                                                       BETA_ORDER.index(k[-1]) if k[-1] in BETA_ORDER else 99))
+        out = table[keys]
+        out.columns = pd.MultiIndex.from_tuples([(*k[:-1], BETA_MD.get(k[-1], k[-1])) for k in keys],
+                                                names=[*table.columns.names[:-1], name])
+        return out
+    keys = sorted(table.columns, key=lambda k: BETA_ORDER.index(k) if k in BETA_ORDER else 99)
+    out = table[keys].rename(columns=BETA_MD)
+    out.columns.name = name
+    return out
+
+
+def beta_rows(table: pd.DataFrame, level: str = "beta_eval") -> pd.DataFrame:
+    """A table indexed (also) by beta labels, in the one order and spelling."""
+    frame = table.reset_index()
+    frame[level] = pd.Categorical(frame[level].astype(str), [b for b in BETA_ORDER if b in set(frame[level].astype(str))], ordered=True)
+    keys = list(table.index.names)
+    frame = frame.sort_values(keys, kind="stable")
+    frame[level] = frame[level].map(BETA_MD).astype(str)
+    return frame.set_index(keys).rename_axis(index={level: level.replace("beta", "β")})
 
 
 def estimate_table(rows: pd.DataFrame, metrics: tuple[str, ...] = ("TPR", "AOR"), models: list[str] | None = None) -> pd.DataFrame:
@@ -22,6 +54,7 @@ def estimate_table(rows: pd.DataFrame, metrics: tuple[str, ...] = ("TPR", "AOR")
     table = table.loc[order]
     if models is not None:
         table = table[[m for m in models if m in table.columns]]
+    table.index = pd.MultiIndex.from_tuples([(m, BETA_MD[b]) for m, b in table.index], names=["metric", "β_eval"])
     return table
 
 
@@ -74,9 +107,9 @@ def _grid(cells: pd.DataFrame, with_ci: bool) -> list[tuple[int, str, str, list[
             if pd.isna(c.estimate):
                 values.append("--")
             elif with_ci:
-                values.append(f"{c.estimate:.3f} [{c.low:.3f}, {c.high:.3f}]")
+                values.append(format_cell(c.estimate, c.low, c.high))
             else:
-                values.append(f"{c.estimate:.3f}")
+                values.append(number(c.estimate))
         out.append((row, metric, beta_eval, values))
     return out
 
@@ -113,3 +146,44 @@ def table1_latex(cells: pd.DataFrame) -> str:
             lines.append(r"\midrule")
     lines += [r"\bottomrule", r"\end{tabular}"]
     return "\n".join(lines) + "\n"
+
+
+TABLE1_NOTES = (
+    "**Reading the table.** Each cell is the estimate over the test examples with its 95% bootstrap interval "
+    "(over query sequences) below it. "
+    "† the training targets come from the noise-free choices (single target: the user's own preference; "
+    "distribution: the PMF over the preferences consistent with the noise-free answers); "
+    "‡ the target distribution is built from the noisy choices at β_train. "
+    "β_train is the noise in the training inputs, β_eval in the test inputs (∅: noise-free). "
+    "*row* numbers the paper's rows (1–4 TPR, 5–8 AOR), which the claims below cite. "
+    "PR, Bayes-optimal, train-prior ceiling and uniform are not trained (N/A). "
+    "-- : not trained in this run."
+)
+
+
+def table1_html(cells: pd.DataFrame, metric: str, columns: tuple = TABLE1_COLUMNS) -> str:
+    """One metric of Table I as an HTML table that fits a notebook: a header row of the
+    column groups, one of β_train, and each cell's interval on a second, smaller line."""
+    groups: list[tuple[str, int]] = []
+    for group, _, _ in columns:
+        if groups and groups[-1][0] == group:
+            groups[-1] = (group, groups[-1][1] + 1)
+        else:
+            groups.append((group, 1))
+    head = "<tr><th rowspan='2'>β_eval</th>" + "".join(
+        f"<th colspan='{n}' style='text-align:center'>{g}</th>" for g, n in groups) + "<th rowspan='2'>row</th></tr>"
+    head += "<tr>" + "".join(f"<th style='text-align:center'>{BETA_MD[b]}</th>" for _, b, _ in columns) + "</tr>"
+    body = []
+    part = cells[cells.metric == metric]
+    for (row, beta_eval), group in part.groupby(["row", "beta_eval"], sort=False):
+        values = []
+        for c in group.itertuples():
+            interval = "" if pd.isna(c.low) else f"<br><small>[{c.low:.2f}, {c.high:.2f}]</small>"
+            values.append(f"<td style='text-align:center'>{number(c.estimate)}{interval}</td>")
+        body.append(f"<tr><th>{BETA_MD[beta_eval]}</th>{''.join(values)}<td>({row})</td></tr>")
+    return f"<table><caption>{metric}</caption><thead>{head}</thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def table1_view(cells: pd.DataFrame, columns: tuple = TABLE1_COLUMNS) -> str:
+    """Table I for a notebook: TPR and AOR as two tables (:data:`TABLE1_NOTES` says what the marks mean)."""
+    return "".join(table1_html(cells, m, columns) for m in ("TPR", "AOR"))

@@ -301,7 +301,9 @@ def train_one(
                         state["bad"] = 0
                 elif rule == t.selection:
                     state["bad"] += 1
-            record = {"step": state["step"], "epoch": epoch, "train_loss": state["running"] / eval_interval,
+            # the mean over the steps since the previous evaluation: the last one may be fewer than eval_interval
+            since = state["step"] - (state["history"][-1]["step"] if state["history"] else 0)
+            record = {"step": state["step"], "epoch": epoch, "train_loss": state["running"] / since,
                       "val_loss": metrics["loss"], "val_tpr": metrics["tpr"]}
             state["history"].append(record)
             state["running"] = 0.0

@@ -120,3 +120,38 @@ def load_planning_tasks(folder: Path) -> list[PlanningTask]:
         raise ArtifactError(f"{error.filename}: missing; rerun stage 01 (python -m prefstudy run --to 01 --force)") from None
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
         raise ArtifactError(f"{index}: malformed task index ({error}); rerun stage 01 with --force") from None
+
+
+def pddl_excerpt(text: str, marker: str, limit: int = 1500) -> str:
+    """``text`` from ``marker`` on, cut at an s-expression boundary within ``limit``
+    characters, with how many sibling expressions were left out.
+
+    The cut is after the last expression, at the outermost depth that closes within the
+    limit, that fits; "… N more" counts that depth's expressions after it, up to the end of
+    their enclosing expression.
+    """
+    segment = text[text.index(marker):]
+    depth, closings = 0, []  # (position after ')', depth it returns to)
+    for i, char in enumerate(segment):
+        if char == "(":
+            depth += 1
+        elif char == ")":
+            depth -= 1
+            closings.append((i + 1, depth))
+            if depth < 0:
+                break
+    if len(segment) <= limit or not closings or closings[-1][0] <= limit:
+        return segment[: closings[-1][0]] if closings else segment
+    levels = sorted({d for p, d in closings if p <= limit and d >= 0})
+    if not levels:
+        return segment[:limit]
+    level = levels[0]
+    cut = max(p for p, d in closings if p <= limit and d == level)
+    rest = 0
+    for p, d in closings:
+        if p <= cut:
+            continue
+        if d < level:
+            break
+        rest += d == level
+    return segment[:cut] + (f"\n  … {rest} more" if rest else "")

@@ -74,7 +74,8 @@ def plan_pool(
             each task and the planner's output tail); every plan found is already cached.
     """
     planner = PLANNERS[config.planner.name]()
-    with tqdm(total=len(tasks), desc="planning", unit="problem", disable=not show_progress) as bar:
+    # disable=None: shown in a terminal, not in a notebook (where it would be stderr noise)
+    with tqdm(total=len(tasks), desc="planning", unit="problem", disable=None if show_progress else True) as bar:
         results = solve_all(tasks, planner, config.planner.top_k, config.planner.timeout_s,
                             config.planner.workers, cache_dir, lambda _: bar.update())
     failures = [r for r in results if r.error]

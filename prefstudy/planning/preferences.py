@@ -65,6 +65,10 @@ class PreferenceSpace:
         idx = self.value_indices[p]
         return "/".join(s.values[i] for s, i in zip(self.sub_preferences, idx))
 
+    def words(self, p: int) -> str:
+        """The preference as a reader reads it, e.g. ``closed / fewer / bowl first``."""
+        return " / ".join(v.replace("_", " ") for v in self.label(p).split("/"))
+
     def index_of(self, value_indices: np.ndarray) -> np.ndarray:
         """Preference ids of value-index rows. Shape (..., N) -> (...)."""
         sizes = np.array(self.head_sizes)
