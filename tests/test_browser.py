@@ -29,7 +29,7 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 CURRENT = "[...document.querySelectorAll('.jp-NotebookPanel')].find(p => !p.classList.contains('lm-mod-hidden'))"
 CHECK = """async () => {
   const problems = [];
-  const root = """ + CURRENT + """;
+  const root = """ + CURRENT + r""";
   if (!root) return ['no notebook is open'];
   const cells = [...root.querySelectorAll('.jp-Notebook .jp-Cell')];
   if (!cells.length || !cells[0].classList.contains('jp-MarkdownCell') || !cells[0].querySelector('h1'))

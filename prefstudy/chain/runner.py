@@ -78,11 +78,17 @@ def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_
                 raise PrefstudyError(f"{notebook.name}: the kernel did not start ({error}) (executed copy: {output})") from None
 
 
+# The kernel JupyterLab and nbval start (ipykernel's spec), as JupyterLab records it in a notebook.
+KERNELSPEC = {"display_name": "Python 3 (ipykernel)", "language": "python", "name": "python3"}
+
+
 def publishable(notebook: dict) -> dict:
     """A copy without papermill metadata, injected parameters or volatile metadata, with
     execution counts renumbered 1, 2, ..."""
     out = copy.deepcopy(notebook)
     out["metadata"].pop("papermill", None)
+    # what JupyterLab writes on opening: a notebook that already says it is not marked modified
+    out["metadata"]["kernelspec"] = dict(KERNELSPEC)
     cells = []
     count = 0
     for cell in out["cells"]:

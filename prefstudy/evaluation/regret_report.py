@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from .table import BETA_MD, beta_columns, estimate_table
+from .table import BETA_MD, beta_columns, estimate_table, estimates_html
 
 REFERENCES = ("true preference", "hard goal only", "random trajectory")
 
@@ -28,6 +28,12 @@ def table_markdown(table: pd.DataFrame) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join([str(name), *map(str, row)]) + " |" for name, row in frame.iterrows()]
     return "\n".join(lines) + "\n"
+
+
+def regret_html(rows: pd.DataFrame) -> str:
+    """The regret table for a notebook: one table per metric, a row per predictor."""
+    return "".join(estimates_html(rows, metric, predictor_order(rows), "predictor")
+                   for metric in ("regret", "normalised regret", "zero regret"))
 
 
 def expected_versus_map(rows: pd.DataFrame, posterior: str = "Bayes-optimal") -> pd.DataFrame:

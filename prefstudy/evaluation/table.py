@@ -161,6 +161,34 @@ TABLE1_NOTES = (
 )
 
 
+NARROW = "(in a window narrower than about 1,500 px this table scrolls sideways)"
+
+
+def estimate_html(estimate: float, low: float, high: float) -> str:
+    """A cell for a notebook: the estimate, and its 95% interval on a second, smaller line
+    that never wraps ("0.12–0.15")."""
+    if pd.isna(low):
+        return number(estimate)
+    return f"{number(estimate)}<br><small style='white-space:nowrap'>{low:.2f}–{high:.2f}</small>"
+
+
+def estimates_html(rows: pd.DataFrame, metric: str, models: list[str], label: str = "model") -> str:
+    """One metric as an HTML table: a row per model, a column per beta_eval, intervals as in
+    :func:`estimate_html`."""
+    part = rows[rows.metric == metric].set_index(["model", "beta_eval"])
+    betas = [b for b in BETA_ORDER if b in set(part.index.get_level_values(1))]
+    head = f"<tr><th>{label}</th>" + "".join(f"<th style='text-align:center'>β_eval = {BETA_MD[b]}</th>" for b in betas) + "</tr>"
+    body = []
+    for model in models:
+        cells = []
+        for b in betas:
+            found = part.loc[(model, b)] if (model, b) in part.index else None
+            cells.append("<td>--</td>" if found is None else
+                         f"<td style='text-align:center'>{estimate_html(found.estimate, found.low, found.high)}</td>")
+        body.append(f"<tr><th style='text-align:left'>{model}</th>{''.join(cells)}</tr>")
+    return f"<table><caption>{metric}</caption><thead>{head}</thead><tbody>{''.join(body)}</tbody></table>"
+
+
 def table1_html(cells: pd.DataFrame, metric: str, columns: tuple = TABLE1_COLUMNS) -> str:
     """One metric of Table I as an HTML table that fits a notebook: a header row of the
     column groups, one of β_train, and each cell's interval on a second, smaller line."""
@@ -178,10 +206,10 @@ def table1_html(cells: pd.DataFrame, metric: str, columns: tuple = TABLE1_COLUMN
     for (row, beta_eval), group in part.groupby(["row", "beta_eval"], sort=False):
         values = []
         for c in group.itertuples():
-            interval = "" if pd.isna(c.low) else f"<br><small>[{c.low:.2f}, {c.high:.2f}]</small>"
-            values.append(f"<td style='text-align:center'>{number(c.estimate)}{interval}</td>")
+            values.append(f"<td style='text-align:center'>{estimate_html(c.estimate, c.low, c.high)}</td>")
         body.append(f"<tr><th>{BETA_MD[beta_eval]}</th>{''.join(values)}<td>({row})</td></tr>")
-    return f"<table><caption>{metric}</caption><thead>{head}</thead><tbody>{''.join(body)}</tbody></table>"
+    caption = f"{metric}<br><small>{NARROW}</small>"
+    return f"<table><caption>{caption}</caption><thead>{head}</thead><tbody>{''.join(body)}</tbody></table>"
 
 
 def table1_view(cells: pd.DataFrame, columns: tuple = TABLE1_COLUMNS) -> str:

@@ -123,8 +123,9 @@ def load_planning_tasks(folder: Path) -> list[PlanningTask]:
 
 
 def pddl_excerpt(text: str, marker: str, limit: int = 1500) -> str:
-    """``text`` from ``marker`` on, cut at an s-expression boundary within ``limit``
-    characters, with how many sibling expressions were left out.
+    """``text`` from ``marker`` to the end of the expression that encloses it, cut at an
+    s-expression boundary within ``limit`` characters, with how many sibling expressions were
+    left out.
 
     The cut is after the last expression, at the outermost depth that closes within the
     limit, that fits; "… N more" counts that depth's expressions after it, up to the end of
@@ -137,9 +138,9 @@ def pddl_excerpt(text: str, marker: str, limit: int = 1500) -> str:
             depth += 1
         elif char == ")":
             depth -= 1
-            closings.append((i + 1, depth))
-            if depth < 0:
+            if depth < 0:  # the enclosing expression ends
                 break
+            closings.append((i + 1, depth))
     if len(segment) <= limit or not closings or closings[-1][0] <= limit:
         return segment[: closings[-1][0]] if closings else segment
     levels = sorted({d for p, d in closings if p <= limit and d >= 0})
