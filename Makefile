@@ -11,11 +11,13 @@ QUIET := 2>&1 | { grep -v "is ignored: it is neither a file nor a directory" || 
 
 env: $(STAMP)
 
-# Which build of the locked torch version: `local` (default) takes torch==2.13.0+cpu as the lock
-# pins it, from a wheel folder named by the lock's --find-links (this machine's /opt/wheels) or
-# from pip's configured index; `cpu` takes the same CPU build from PyTorch's CPU index; `cuda`
-# takes the same version's CUDA build from PyTorch's index for $(CUDA). Everything else comes
-# from the lock in every case. The stamp records the build, so switching reinstalls.
+# Which build of the locked torch version (the lock pins torch==2.13.0, no machine path and no
+# local version): `local` (default) installs it from pip's configured sources as they are: on the
+# developers' and CI's machines pip's find-links hold the CPU wheel (2.13.0+cpu, which
+# ==2.13.0 matches and pip prefers), on a stock machine with only PyPI it is PyPI's build;
+# `cpu` takes the CPU build from PyTorch's CPU index; `cuda` takes the same version's CUDA build
+# from PyTorch's index for $(CUDA). Everything else comes from the lock in every case. The stamp
+# records the build, so switching reinstalls.
 TORCH ?= local
 CUDA ?= cu130
 TORCH_INDEX_cpu := https://download.pytorch.org/whl/cpu
@@ -89,4 +91,4 @@ bench: $(STAMP)
 
 # Regenerate environment.lock from requirements.in (needs uv: pip install uv).
 lock:
-	uv pip compile requirements.in --python-version 3.11 --find-links /opt/wheels --no-header --emit-find-links -o environment.lock
+	uv pip compile requirements.in --python-version 3.11 --no-header -o environment.lock
