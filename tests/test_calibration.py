@@ -1,6 +1,7 @@
 """The cost scale kappa, the paper-literal choice model, and the kappa fit."""
 
 import hashlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,9 +16,15 @@ from prefstudy.data.users import NONE, ChoiceModel, choice_probabilities, sample
 from prefstudy.learning.model import head_losses
 from prefstudy.planning.preferences import preference_space
 
-# sha256 of the three splits and one exact posterior built by the code before kappa existed
-# (commit 3a2dcff), for the toy study below: kappa = 1 with tau = 0.1 must give the same bytes.
-BEFORE_KAPPA = "b60da3eaa388aa1e2f089267c8cdc3d01b325f46cec5d5a8c6171a2d4fe2cdab"
+# What kappa = 1 with tau = 0.1 must reproduce for the toy study below: the SHA-256 of every
+# integer array of the three splits (pairs, sequences, preferences, choices: identical on every
+# CPU), and the exact posterior of the test split, compared to POSTERIOR_TOLERANCE (its
+# last bits differ between CPU types: numpy's exp and log are vectorised differently with and
+# without AVX-512). Recorded on an Intel Xeon with AVX-512 (2026-12-16); the combined digest
+# of the same bytes on the developers' earlier CPU was the code's before kappa existed
+# (commit 3a2dcff).
+REFERENCE = Path(__file__).parent / "data/kappa_one_reference.npz"
+POSTERIOR_TOLERANCE = 1e-12
 
 
 def toy_study(write_config, text="dataset:\n  examples: 3000\n"):
@@ -28,17 +35,20 @@ def toy_study(write_config, text="dataset:\n  examples: 3000\n"):
     return config, space, costs, np.repeat(np.arange(3), 12)
 
 
-def test_kappa_one_reproduces_the_data_from_before_kappa_byte_for_byte(tmp_path, write_config):
+def test_kappa_one_reproduces_the_data_from_before_kappa(tmp_path, write_config):
     config, space, costs, episode_index = toy_study(write_config)
     build_dataset(tmp_path, episode_index, costs, space, config, ChoiceModel(0.1, 1.0))
-    digest = hashlib.sha256()
+    reference = np.load(REFERENCE)
+    wanted = dict(zip(reference["arrays"].tolist(), reference["digests"].tolist()))
+    found = {}
     for name in SPLITS:
-        digest.update((tmp_path / f"{name}.npz").read_bytes())
+        arrays = np.load(tmp_path / f"{name}.npz")
+        found.update({f"{name}/{k}": hashlib.sha256(arrays[k].tobytes()).hexdigest() for k in arrays.files})
+    assert [k for k in wanted if found.get(k) != wanted[k]] == [] and set(found) == set(wanted)
     test = load_split(tmp_path, "test")
     posterior = exact_posterior(np.asarray(test.queries), np.asarray(test.example_sequence), np.asarray(test.choices(1.0)),
                                 costs, 1.0, load_choice_model(tmp_path))
-    digest.update(posterior.tobytes())
-    assert digest.hexdigest() == BEFORE_KAPPA
+    np.testing.assert_allclose(posterior, reference["posterior"], rtol=POSTERIOR_TOLERANCE, atol=POSTERIOR_TOLERANCE)
 
 
 def test_kappa_scales_the_noise_and_leaves_the_noise_free_user_alone():

@@ -86,9 +86,11 @@ def test_notebook_parameters_are_part_of_the_stage(chain):
 
 def test_a_second_run_of_the_same_config_is_refused(chain):
     with RunLock("smoke", SMOKE):
-        second = run_chain(chain)
+        fresh = run_chain(chain)  # every stage fresh: nothing to write, no lock needed
+        second = run_chain(chain, "--from", "06", "--force")
+    assert fresh.returncode == 0, fresh.stderr[-2000:]
     line = one_line(second)
-    assert second.returncode == 2 and "another run of" in line and f"PID {__import__('os').getpid()}" in line
+    assert second.returncode == 2 and f"another run ({SMOKE}, PID {__import__('os').getpid()})" in line  # the holder's config
     assert ".run.lock" in line
 
 
@@ -120,6 +122,7 @@ def test_scheduling_keys_do_not_retrain(chain, tmp_path):
     ("training:\n  models: []\n", "key 'training.models': give at least one model"),
     ("training:\n  models: [single_10, single_10]\n", "key 'training.models[1]': 'single_10' repeats"),
     ("users:\n  betas: [10, 10.0]\n", "key 'users.betas[1]': 10.0 repeats"),
+    ("users:\n  betas: [10, 0.5, 0.5000001]\n", "key 'users.betas[2]': 0.5000001 has the same name '0.5'"),
     ("preferences: {}\n", "key 'preferences': give at least one sub-preference"),
     ("training:\n  max_epochs: .nan\n", "key 'training.max_epochs': nan is not a finite number"),
     ("training:\n  max_epochs: .inf\n", "key 'training.max_epochs': inf is not a finite number"),
@@ -158,6 +161,10 @@ def test_damaged_artifacts_give_one_line_naming_the_file(chain):
         load_npz(train)
     manifest = stage(chain, "05_train_model/single_10/manifest.json")
     manifest.write_text(manifest.read_text()[:40])
+    forced = run_chain(chain, "--from", "06", "--force")  # the earliest damage is named, with the --from that mends it
+    assert forced.returncode == 2 and "train.npz: changed since its stage wrote it" in one_line(forced)
+    assert "--from 03" in one_line(forced)
+    train.write_bytes(data)
     forced = run_chain(chain, "--from", "06", "--force")
     assert forced.returncode == 2 and "single_10/manifest.json: damaged" in one_line(forced)
     stage(chain, "04_targets_and_baselines/manifest.json").write_text("[]")
@@ -244,3 +251,149 @@ def test_a_bad_notebook_parameter_value_names_the_parameter():
 
     with pytest.raises(ConfigError, match=r"notebook parameter 'example_preference': 99 is not a preference id; give 0 to 26"):
         soft_goal_table(StudyConfig(name="x"), Episode("e", ()), 99)
+
+
+# Round 2 (issue 24): no stale stage reported fresh, read-only results, no orphan writers,
+# publishing as a set, one-line errors for the smaller cases.
+
+def test_a_session_saved_after_06_makes_it_stale(chain):
+    config = load_config(SMOKE)
+    assert is_fresh(config, "06_results_table")
+    sessions = chain / "data/smoke/sessions"
+    sessions.mkdir(parents=True, exist_ok=True)
+    (sessions / "someone.json").write_text("{}")
+    assert not is_fresh(config, "06_results_table")  # the sessions it scores are part of what it read
+    again = run_chain(chain, "--from", "06", "--to", "06")
+    assert again.returncode == 0 and "[06] results_table: running" in again.stdout, again.stderr[-2000:]
+    executed = (chain / "runs/smoke/06_results_table.ipynb").read_text()
+    assert "refused: " in executed and "someone.json: key 'format'" in executed  # skipped and listed, not fatal
+
+
+def test_an_edited_config_refuses_a_later_from(chain, tmp_path):
+    (tmp_path / "cfg").mkdir()
+    edited = tmp_path / "cfg/smoke.yaml"
+    edited.write_text(SMOKE.read_text() + "users:\n  tau: 0.2\n")
+    table = (chain / "figures/smoke/table1.md").read_bytes()
+    for extra in ((), ("--force",)):
+        result = run_chain(chain, "--from", "06", *extra, config=edited)
+        line = one_line(result)
+        assert result.returncode == 2 and "03_simulated_users" in line and "--from 03" in line, line
+    assert (chain / "figures/smoke/table1.md").read_bytes() == table  # nothing was rebuilt from the old tau's data
+
+
+def read_only(folder, *command):
+    """``command`` in a mount namespace where ``folder`` is a read-only bind mount (as a
+    read-only share would be; root ignores permission bits, a read-only mount it cannot)."""
+    import shlex
+
+    script = f"mount --bind -o ro {shlex.quote(str(folder))} {shlex.quote(str(folder))} && exec {shlex.join(command)}"
+    return ["unshare", "-rm", "sh", "-c", script]
+
+
+def test_a_read_only_data_folder(chain):
+    import shutil
+
+    if shutil.which("unshare") is None or subprocess.run(read_only(chain / "data", "true")).returncode != 0:
+        pytest.skip("this machine cannot make a read-only bind mount in a user namespace (unshare -rm)")
+    from tests.conftest import chain_command
+
+    args, env = chain_command(chain)
+    before = {p: p.stat().st_mtime_ns for p in (chain / "data").rglob("*")}
+    fresh = subprocess.run(read_only(chain / "data", *args), cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert fresh.returncode == 0, fresh.stderr[-2000:]
+    assert "up to date, skipped" in fresh.stdout and {p: p.stat().st_mtime_ns for p in (chain / "data").rglob("*")} == before
+    args, env = chain_command(chain, "--from", "06", "--force")
+    must_write = subprocess.run(read_only(chain / "data", *args), cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    line = one_line(must_write)
+    assert must_write.returncode == 2 and "cannot write here (Read-only file system)" in line and "PREFSTUDY_DATA" in line
+
+
+def test_roots_that_are_files_give_one_line(chain, tmp_path):
+    import os
+
+    from tests.conftest import chain_command
+
+    (tmp_path / "a_file").write_text("x")
+    for variable in ("PREFSTUDY_DATA", "PREFSTUDY_FIGURES"):
+        args, env = chain_command(chain)
+        result = subprocess.run(args, cwd=ROOT, env={**env, variable: str(tmp_path / "a_file")}, capture_output=True, text=True,
+                                timeout=300)
+        assert result.returncode == 2 and f"{variable}={tmp_path / 'a_file'}: not a folder" in one_line(result)
+    assert os.path.isfile(tmp_path / "a_file")
+
+
+def test_no_writer_outlives_a_killed_runner(chain):
+    from tests.conftest import chain_command
+
+    args, env = chain_command(chain, "--from", "05", "--force")
+    run = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    family = []
+    while time.time() < deadline:  # until a kernel is training
+        family = [p for p in psutil.Process(run.pid).children(recursive=True) if p.is_running()]
+        if any("ipykernel" in " ".join(p.cmdline()) for p in family):
+            break
+        time.sleep(0.2)
+    time.sleep(2)
+    family = psutil.Process(run.pid).children(recursive=True)
+    assert any("ipykernel" in " ".join(p.cmdline()) for p in family), "no kernel was training"
+    run.kill()  # SIGKILL: the runner can clean nothing up
+    run.wait()
+    _, alive = psutil.wait_procs(family, timeout=10)
+    assert not [p for p in alive if p.status() != psutil.STATUS_ZOMBIE], [" ".join(p.cmdline())[:120] for p in alive]
+    second = run_chain(chain, "--from", "05")  # admitted (the lock died with the runner), and resumes
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert is_fresh(load_config(SMOKE), "05_train_model", "distribution_none")
+
+
+def test_publishing_is_all_or_nothing(chain, tmp_path, monkeypatch, capsys):
+    import os
+    import shutil
+
+    from prefstudy.chain import runner
+    from prefstudy.chain.stages import STAGES
+
+    notebooks = tmp_path / "notebooks"
+    shutil.copytree(ROOT / "notebooks", notebooks)
+    monkeypatch.setattr(runner, "NOTEBOOKS", notebooks)
+    before = {p.name: p.read_bytes() for p in notebooks.iterdir()}
+    calls = []
+    real = runner.publishable
+
+    def interrupted_at_the_third(notebook):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(notebook)
+
+    monkeypatch.setattr(runner, "publishable", interrupted_at_the_third)
+    with pytest.raises(KeyboardInterrupt):
+        runner.publish(chain / "runs/smoke", list(STAGES))
+    assert {p.name: p.read_bytes() for p in notebooks.iterdir()} == before  # all old, no leftovers
+    assert "notebooks/ is unchanged" in capsys.readouterr().err
+    monkeypatch.setattr(runner, "publishable", real)
+    renames = []
+    real_replace = os.replace
+
+    def ctrl_c_during_the_renames(source, target):
+        renames.append(target)
+        if len(renames) == 2:
+            os.kill(os.getpid(), signal.SIGINT)  # held back until every notebook is renamed
+        real_replace(source, target)
+
+    monkeypatch.setattr(runner.os, "replace", ctrl_c_during_the_renames)
+    with pytest.raises(KeyboardInterrupt):
+        runner.publish(chain / "runs/smoke", list(STAGES))
+    assert len(renames) == len(STAGES) and "every notebook in notebooks/ is new" in capsys.readouterr().err
+    assert all(not p.name.endswith(".publishing") for p in notebooks.iterdir())
+
+
+def test_a_model_folder_copied_over_another_is_refused(chain):
+    import shutil
+
+    models = chain / "data/smoke/05_train_model"
+    shutil.rmtree(models / "single_10")
+    shutil.copytree(models / "single_none", models / "single_10")
+    result = run_chain(chain, "--from", "06")
+    line = one_line(result)
+    assert result.returncode == 2 and "'05_train_model/single_none' lies in the folder of '05_train_model/single_10'" in line

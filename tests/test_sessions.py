@@ -36,8 +36,18 @@ def test_the_loader_gives_a_split_of_complete_sessions_and_names_incomplete_ones
     assert len(load_sessions(tmp_path / "none_yet", 3).split) == 0
 
 
-@pytest.mark.parametrize("edit, key", [(lambda d: d.pop("strategy"), "'strategy'"), (lambda d: d.update(format=2), "'format'"),
-                                        (lambda d: d["answers"][0].update(answer="C"), "'answers[0]'")])
+@pytest.mark.parametrize("edit, key", [
+    (lambda d: d.pop("strategy"), "'strategy'"), (lambda d: d.update(format=2), "'format'"),
+    (lambda d: d["answers"][0].update(answer="C"), "'answers[0]'"),
+    (lambda d: d["answers"][0].update(pair=[-1, -2]), "'answers[0]'"),  # numpy would wrap these to the last trajectories
+    (lambda d: d["answers"][0].update(pair=[1.0, 2]), "'answers[0]'"),
+    (lambda d: d["answers"][0].update(pair=["1", "2"]), "'answers[0]'"),
+    (lambda d: d.update(answers={"0": 1}), "'answers'"),
+    (lambda d: d.update(assumed_beta=-10), "'assumed_beta'"),
+    (lambda d: d.update(stated_preference="x"), "'stated_preference'"),
+    (lambda d: d.update(episode=-1), "'episode'"),
+    (lambda d: d.update(queries_total=0), "'queries_total'"),
+])
 def test_a_damaged_session_file_names_the_file_and_the_key(tmp_path, edit, key):
     path = save_session(tmp_path, session("20261213T000000-0000000b", [((1, 2), "A")], False))
     data = json.loads(path.read_text())
@@ -75,3 +85,32 @@ def test_a_query_session_records_one_answer_per_query_and_resumes(tmp_path):
     assert np.allclose(resumed.posterior, first.posterior) and resumed.current == first.current
     assert resumed.answer(3, "none") and resumed.answer(4, "A") and resumed.done
     assert read_session(session_path(tmp_path, first.session.session_id)).complete
+
+
+def test_sessions_that_do_not_belong_to_the_study_are_refused_and_listed(tmp_path, tiny_config):
+    from prefstudy.data.sessions import config_sha256, session_problem
+
+    def saved(session_id, **fields):
+        original = session(session_id, [((1, 2), "A"), ((3, 4), "B"), ((5, 6), "none")], True, 4)
+        original.config_sha256 = config_sha256(tiny_config)
+        for key, value in fields.items():
+            setattr(original, key, value)
+        return save_session(tmp_path, original)
+
+    good = saved("20261213T000000-00000010")
+    other = saved("20261213T000000-00000011", config_sha256="f" * 64, config="paper")
+    far = saved("20261213T000000-00000012", episode=99)
+    pool = saved("20261213T000000-00000013", answers=[{"pair": [1, 2], "answer": "A"}, {"pair": [3, 400], "answer": "B"},
+                                                      {"pair": [5, 6], "answer": "A"}])
+    (tmp_path / "20261213T000000-00000014.json").write_text("{not json")
+
+    def problem(found, path):
+        return session_problem(found, path, tiny_config, 36, 27)
+
+    sessions = load_sessions(tmp_path, 3, problem)
+    assert [s.session_id for s in sessions.complete] == [good.stem]  # only the study's own session is scored
+    refused = "\n".join(sessions.refused)
+    assert f"{other.name}: key 'config_sha256': the session belongs to another study (paper" in refused
+    assert f"{far.name}: key 'episode': 99 is not an episode of this study" in refused
+    assert f"{pool.name}: key 'answers[1].pair': [3, 400] names a trajectory the pool does not have" in refused
+    assert "20261213T000000-00000014.json: not a readable session file" in refused and len(sessions.refused) == 4

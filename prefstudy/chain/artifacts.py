@@ -177,6 +177,8 @@ def manifest_problem(config_name: str, stage: str) -> str | None:
         return f"{path}: damaged (not JSON)"
     if not isinstance(manifest, dict) or any(not isinstance(manifest.get(k), t) for k, t in MANIFEST_KEYS.items()):
         return f"{path}: damaged (not a stage manifest)"
+    if manifest["stage"] != stage:  # a folder copied over another one, manifest and all
+        return f"{path}: the manifest of stage {manifest['stage']!r} lies in the folder of {stage!r}; delete the folder to rebuild it"
     for name, digest in manifest["files"].items():
         file = path.parent / name
         if not file.is_file():

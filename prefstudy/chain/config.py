@@ -302,6 +302,13 @@ def _validate(config: StudyConfig, file: str) -> None:
     _duplicate(config.training.models, "training.models", file,
                lambda m: split_model_name(m, config.training.architecture))
     _duplicate(config.users.betas, "users.betas", file, float)
+    names: dict[str, int] = {}
+    for i, beta in enumerate(config.users.betas):  # files, models and tables name a beta by its %g form
+        name = f"{float(beta):g}"
+        if name in names:
+            raise ConfigError(f"{file}: key 'users.betas[{i}]': {beta!r} has the same name '{name}' as 'users.betas[{names[name]}]' "
+                              "(betas are named by 6 significant digits); give betas that differ there")
+        names[name] = i
     for key in ("batch_sizes", "learning_rates"):
         _duplicate(getattr(config.training, key), f"training.{key}", file)
     for architecture, epochs in config.training.max_epochs_by_architecture.items():

@@ -10,6 +10,7 @@ from typing import Any
 from .artifacts import PROJECT_ROOT
 from .config import StudyConfig, load_config
 from .errors import ConfigError
+from .lifetime import kernel_dies_with_its_child
 
 _EFFECTIVE: dict[str, Any] = {}
 
@@ -54,6 +55,7 @@ def open_study(config: str, namespace: dict[str, Any] | None = None) -> StudyCon
     notebook's parameters (pass ``globals()``) and load ``config``. The effective parameters
     become part of the stage's identity (:meth:`prefstudy.chain.stages.Stage.open`)."""
     os.chdir(PROJECT_ROOT)
+    kernel_dies_with_its_child()
     os.environ.setdefault("MPLBACKEND", "agg")
     show_tables_whole()
     show_figures_inline()

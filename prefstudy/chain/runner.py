@@ -29,15 +29,17 @@ import time
 from pathlib import Path
 from typing import IO
 
-from .artifacts import PROJECT_ROOT, atomic_write_text, data_root, figures_root
+from .artifacts import DATA_ROOT_ENV, FIGURES_ROOT_ENV, PROJECT_ROOT, data_root, figures_root
 from .config import load_config
 from .errors import PrefstudyError
-from .stages import STAGES, is_fresh, upstream_problem, variant_names
+from .lifetime import PARENT_ENV, die_with_parent
+from .stages import STAGES, is_fresh, stale_problem, upstream_problem, variant_names
 
 NOTEBOOKS = PROJECT_ROOT / "notebooks"
 RUNS_ROOT = PROJECT_ROOT / "runs"
 KERNEL_START_TRIES = 3  # a kernel that fails to start (jupyter_client's two messages below) is started again
 KERNEL_START_FAILURES = ("Kernel died before replying to kernel_info", "Kernel didn't respond in")
+RUNNER_ENV = "PREFSTUDY_RUNNER_PID"  # an execute child's parent, which it dies with
 STOP_GRACE_S = 4.0  # how long interrupted kernels get to clean up before they are killed
 
 
@@ -132,52 +134,101 @@ def default_variant(spec) -> str | None:
 
 
 def publish(runs_dir: Path, stages: list) -> None:
-    for spec in stages:
-        executed = runs_dir / executed_name(spec, default_variant(spec))
-        if not executed.is_file():
-            raise PrefstudyError(f"{executed}: no executed notebook to publish; run without --publish first")
-        if not executed_ok(executed):
-            raise PrefstudyError(f"{executed}: its execution failed; fix the error and run again before --publish")
-        data = publishable(json.loads(executed.read_text()))
-        atomic_write_text(NOTEBOOKS / spec.notebook, json.dumps(data, indent=1, ensure_ascii=False) + "\n")
-        print(f"published {NOTEBOOKS / spec.notebook}")
+    """Copy the executed notebooks back to ``notebooks/`` as a set: all are checked and written
+    beside their targets first, then renamed over them with Ctrl-C and SIGTERM held back, so
+    that an interruption leaves ``notebooks/`` all old (and says so) or all new."""
+    staged: list[tuple[Path, Path]] = []
+    renamed = False
+    try:
+        for spec in stages:
+            executed = runs_dir / executed_name(spec, default_variant(spec))
+            if not executed.is_file():
+                raise PrefstudyError(f"{executed}: no executed notebook to publish; run without --publish first")
+            if not executed_ok(executed):
+                raise PrefstudyError(f"{executed}: its execution failed; fix the error and run again before --publish")
+            target = NOTEBOOKS / spec.notebook
+            temporary = target.with_name(f".{target.name}.publishing")
+            temporary.write_text(json.dumps(publishable(json.loads(executed.read_text())), indent=1, ensure_ascii=False) + "\n")
+            staged.append((temporary, target))
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            for temporary, target in staged:
+                os.replace(temporary, target)
+            renamed = True
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)  # a held Ctrl-C arrives here
+    except (KeyboardInterrupt, SystemExit):
+        if renamed:
+            print("interrupted after publishing: every notebook in notebooks/ is new", file=sys.stderr, flush=True)
+        else:
+            print("interrupted while publishing: notebooks/ is unchanged (every notebook as it was)", file=sys.stderr, flush=True)
+        raise
+    finally:
+        for temporary, _ in staged:
+            temporary.unlink(missing_ok=True)
+    for _, target in staged:
+        print(f"published {target}")
 
 
 class RunLock:
-    """An exclusive OS lock on one config's data folder, naming its holder's PID."""
+    """An exclusive OS lock on one config's data folder, naming its holder's PID and config.
+    Taken only when a stage will write there (:meth:`acquire`), so that a run whose stages
+    are all fresh works on a read-only data folder."""
 
     def __init__(self, config_name: str, config_file: Path) -> None:
         self.path = data_root() / config_name / ".run.lock"
         self.config_file = config_file
         self.handle = None
 
-    def __enter__(self) -> RunLock:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.handle = open(self.path, "a+")
+    def acquire(self) -> None:
+        if self.handle is not None:
+            return
         try:
-            fcntl.flock(self.handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            handle = open(self.path, "a+")
+        except OSError as error:
+            raise PrefstudyError(f"{self.path.parent}: cannot write here ({error.strerror}), and a stage of {self.config_file} "
+                                 "must run; make the folder writable or point PREFSTUDY_DATA at a writable one") from None
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            self.handle.seek(0)
-            holder = self.handle.read().strip() or "unknown"
-            self.handle.close()
-            raise PrefstudyError(f"{self.path}: another run of {self.config_file} holds this data folder (PID {holder}); "
-                                 "wait for it to finish or stop it") from None
-        self.handle.seek(0)
-        self.handle.truncate()
-        self.handle.write(str(os.getpid()))
-        self.handle.flush()
-        return self
+            handle.seek(0)
+            pid, _, config = handle.read().strip().partition(" ")
+            handle.close()
+            raise PrefstudyError(f"{self.path}: another run ({config or 'unknown config'}, PID {pid or 'unknown'}) holds this "
+                                 "data folder; wait for it to finish or stop it") from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(f"{os.getpid()} {self.config_file}")
+        handle.flush()
+        self.handle = handle
 
-    def __exit__(self, *exc) -> None:
+    def release(self) -> None:
         if self.handle is not None:
             fcntl.flock(self.handle, fcntl.LOCK_UN)
             self.handle.close()
+            self.handle = None
+
+    def __enter__(self) -> RunLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def check_roots() -> None:
+    """``PREFSTUDY_DATA`` and ``PREFSTUDY_FIGURES`` must name folders (or nothing yet)."""
+    for variable, root in ((DATA_ROOT_ENV, data_root()), (FIGURES_ROOT_ENV, figures_root())):
+        if root.exists() and not root.is_dir():
+            raise PrefstudyError(f"{variable}={root}: not a folder; point it at a folder (it is created if missing) or unset it")
 
 
 def start_execute(args: list[str], env: dict[str, str] | None = None, cwd: Path | str = PROJECT_ROOT) -> tuple[subprocess.Popen, IO[str]]:
     """``python -m prefstudy execute ARGS`` in a child process of its own session, its stderr
     in a temporary file (a file, not a pipe: a chatty notebook cannot block on it)."""
     log = tempfile.TemporaryFile(mode="w+")
+    env = {**(os.environ if env is None else env), RUNNER_ENV: str(os.getpid())}
     process = subprocess.Popen([sys.executable, "-m", "prefstudy", "execute", *args], cwd=cwd, env=env,
                                stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
     return process, log
@@ -241,6 +292,12 @@ def stop_children(children: list[Child]) -> None:
     stop_trees([c.process.pid for c in children])
     for c in children:
         c.process.wait()
+
+
+def has_work(config, spec, runs_dir: Path, force: bool) -> bool:
+    """Whether some variant of the stage will run (so that the data folder will be written)."""
+    return force or not all(is_fresh(config, spec.id, v) and executed_ok(runs_dir / executed_name(spec, v))
+                            for v in variant_names(config, spec))
 
 
 def stale_variants(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int) -> list[tuple]:
@@ -308,15 +365,25 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
     resolved = Path(config_path).resolve()
     config_path = resolved.relative_to(PROJECT_ROOT) if resolved.is_relative_to(PROJECT_ROOT) else resolved
     done: list[str] = []
-    with RunLock(config.name, config_path):
-        try:
-            for spec in stages:
-                runner = run_models if spec.variants and run_models is not None else _run_stage
-                runner(config, spec, Path(config_path), runs_dir, force, cell_timeout_s, done)
-        except KeyboardInterrupt:
-            print(f"interrupted: {len(done)} notebook(s) finished this run ({', '.join(done) or 'none'}); "
-                  f"resume with: python -m prefstudy {'run' if run_models is None else 'sweep'} --config {config_path}", file=sys.stderr, flush=True)
-            raise SystemExit(_interrupted_status()) from None
+    check_roots()
+    # --from N: every stage before N must be fresh for this config, or N would be built on
+    # another version's data
+    problem = stale_problem(config, [s for s in STAGES if s.number < stages[0].number], str(config_path))
+    if problem is not None:
+        raise PrefstudyError(problem)
+    lock = RunLock(config.name, config_path)
+    try:
+        for spec in stages:
+            if has_work(config, spec, runs_dir, force):
+                lock.acquire()
+            runner = run_models if spec.variants and run_models is not None else _run_stage
+            runner(config, spec, Path(config_path), runs_dir, force, cell_timeout_s, done)
+    except KeyboardInterrupt:
+        print(f"interrupted: {len(done)} notebook(s) finished this run ({', '.join(done) or 'none'}); "
+              f"resume with: python -m prefstudy {'run' if run_models is None else 'sweep'} --config {config_path}", file=sys.stderr, flush=True)
+        raise SystemExit(_interrupted_status()) from None
+    finally:
+        lock.release()
     if publish_after:
         publish(runs_dir, stages)
     print(f"results: executed notebooks in {runs_dir}/, artifacts in {data_root() / config.name}/, "
@@ -363,6 +430,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         if args.command == "execute":
+            die_with_parent(int(os.environ.get(RUNNER_ENV, "0")) or None)  # the runner's pid
+            os.environ[PARENT_ENV] = str(os.getpid())  # the kernel dies with this process in turn
             execute_stage(args.notebook, args.output, args.config, args.timeout, None if args.model is None else {"model": args.model})
         else:
             signal.signal(signal.SIGTERM, terminate_as_interrupt)

@@ -13,8 +13,10 @@ from typing import Any
 from .artifacts import (
     atomic_write_bytes,
     atomic_write_text,
+    data_root,
     drawn_figures,
     figures_root,
+    file_sha256,
     manifest_is_fresh,
     manifest_problem,
     read_manifest,
@@ -35,6 +37,9 @@ class StageSpec:
     sections: tuple[str, ...]
     upstream: tuple[str, ...]
     variants: bool = False  # one run per model of ``training.models`` (papermill parameter ``model``)
+    # folders under data/<config>/ that the stage reads from outside the chain (their content
+    # enters its identity: a session saved after notebook 06 ran makes it stale)
+    external: tuple[str, ...] = ()
 
     @property
     def id(self) -> str:
@@ -51,7 +56,7 @@ STAGES: tuple[StageSpec, ...] = (
     StageSpec("03", "simulated_users", ("seed", "users", "dataset"), ("01_pddl_domain", "02_trajectory_pool")),
     StageSpec("04", "targets_and_baselines", ("seed", "users"), ("03_simulated_users",)),
     StageSpec("05", "train_model", ("seed", "users", "training"), ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines"), variants=True),
-    StageSpec("06", "results_table", ("seed",), ("04_targets_and_baselines", "05_train_model")),
+    StageSpec("06", "results_table", ("seed",), ("04_targets_and_baselines", "05_train_model"), external=("sessions",)),
     StageSpec("07", "active_queries", ("seed", "users"), ("02_trajectory_pool", "03_simulated_users", "05_train_model")),
     StageSpec("08", "closed_loop", ("seed", "users", "planner"),
               ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines", "05_train_model")),
@@ -67,10 +72,11 @@ def stage_spec(stage: str) -> StageSpec:
 
 @functools.cache
 def code_hash() -> str:
-    """SHA-256 of the package's source: a code change makes every stage stale."""
+    """SHA-256 of the package's source and reference data (``*.py``, ``*.csv``): a change of
+    either makes every stage stale."""
     digest = hashlib.sha256()
     package = Path(__file__).resolve().parents[1]
-    for path in sorted(package.rglob("*.py")):
+    for path in sorted([*package.rglob("*.py"), *package.rglob("*.csv")]):
         digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
 
@@ -112,6 +118,17 @@ def upstream_hash(config: StudyConfig, spec: StageSpec) -> str | None:
     if not found:
         return None
     return found["None"] if not spec.variants else hashlib.sha256(json.dumps(found, sort_keys=True).encode()).hexdigest()
+
+
+def external_hash(config: StudyConfig, spec: StageSpec) -> dict[str, str]:
+    """Per external folder of the stage: a SHA-256 over its files' names and contents (an
+    empty or missing folder hashes as no files)."""
+    out = {}
+    for name in spec.external:
+        folder = data_root() / config.name / name
+        files = sorted(p for p in folder.iterdir() if p.is_file()) if folder.is_dir() else []
+        out[name] = hashlib.sha256(json.dumps({p.name: file_sha256(p) for p in files}).encode()).hexdigest()
+    return out
 
 
 def _identity_section(config: StudyConfig, name: str) -> Any:
@@ -164,6 +181,7 @@ def stage_inputs(config: StudyConfig, spec: StageSpec, variant: str | None = Non
         "code": code_hash(),
         "notebook": notebook_hash(spec),
         "variant": variant,
+        **({"external": external_hash(config, spec)} if spec.external else {}),
     }
 
 
@@ -187,6 +205,30 @@ def upstream_problem(config: StudyConfig, spec: StageSpec) -> str | None:
 def is_fresh(config: StudyConfig, stage: str, variant: str | None = None) -> bool:
     spec = stage_spec(stage)
     return manifest_is_fresh(config.name, _stage_key(spec, variant), input_hash(stage_inputs(config, spec, variant)))
+
+
+def stale_problem(config: StudyConfig, specs: tuple[StageSpec, ...] | list[StageSpec], config_path: str) -> str | None:
+    """One line naming the first of ``specs`` whose recorded artifacts were made from other
+    inputs than ``config`` now gives (a config, code or reference-data change), with the
+    ``--from`` that rebuilds it; None when every one that has run is fresh. A stage without
+    variants that has not run is named too; a model not trained yet is not (tables are drawn
+    from the models trained so far)."""
+    for spec in specs:
+        for variant in variant_names(config, spec):
+            key = _stage_key(spec, variant)
+            damaged = manifest_problem(config.name, key)
+            if damaged is not None:
+                return f"{damaged}; rebuild it: python -m prefstudy run --config {config_path} --from {spec.number}"
+            if read_manifest(config.name, key) is None:
+                if spec.variants:
+                    continue
+                return (f"{stage_dir(config.name, key)}/manifest.json: stage {spec.id} has not run for {config_path}; "
+                        f"run it: python -m prefstudy run --config {config_path} --from {spec.number}")
+            if not is_fresh(config, spec.id, variant):
+                return (f"{stage_dir(config.name, key)}: stage {key} was made from other inputs than {config_path} now gives "
+                        f"(a config, code or data change); rebuild it: python -m prefstudy run --config {config_path} "
+                        f"--from {spec.number}")
+    return None
 
 
 @dataclass(frozen=True)
@@ -218,6 +260,11 @@ class Stage:
                     f"{stage_dir(config.name, name)}/manifest.json: missing; run stage {name} first "
                     f"(python -m prefstudy run --config configs/{config.name}.yaml --to {name[:2]})"
                 )
+        # intact is not enough: an upstream stage made for another version of this config
+        # (say an edited users.tau) must not feed this one
+        problem = stale_problem(config, [STAGE_BY_ID[name] for name in spec.upstream], f"configs/{config.name}.yaml")
+        if problem is not None:
+            raise ArtifactError(problem)
         if spec.variants and variant not in config.training.models:
             raise ArtifactError(f"stage {stage}: model {variant!r} is not in training.models of configs/{config.name}.yaml")
         stage_dir(config.name, _stage_key(spec, variant)).mkdir(parents=True, exist_ok=True)

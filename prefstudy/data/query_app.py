@@ -14,7 +14,6 @@ another run's artifacts.
 
 from __future__ import annotations
 
-import hashlib
 import io
 import os
 import time
@@ -24,8 +23,17 @@ from urllib.parse import parse_qs
 import numpy as np
 
 from ..chain.errors import ArtifactError, PrefstudyError
-from ..evaluation.active import STRATEGIES, QueryPool, _entropy, scores
-from .sessions import ANSWER_CODES, Session, new_session_id, now, read_session, save_session, session_path
+from ..evaluation.active import STRATEGIES, QueryPool, _entropy, first_best, scores
+from .sessions import (
+    ANSWER_CODES,
+    Session,
+    config_sha256,
+    new_session_id,
+    now,
+    read_session,
+    save_session,
+    session_path,
+)
 from .users import ChoiceModel
 
 ANSWER_LABELS = {"A": "A", "B": "B", "none": "no preference"}
@@ -111,7 +119,7 @@ class QuerySession:
             score = self.rng.random(len(self.pairs))
         else:
             score = scores(self.strategy, self.posterior[None, :], self.likelihood, self.outcome_entropy)[0]
-        return int(np.argmax(np.where(available, score, -np.inf)))
+        return int(first_best(np.where(available, score, -np.inf)))
 
     def answer(self, query: int, answer: str) -> bool:
         """Record ``answer`` to query number ``query`` (1-based) and save; False, recording
@@ -145,10 +153,6 @@ class QuerySession:
             self.error = None
         except ArtifactError as error:
             self.error = str(error)
-
-
-def config_sha256(config) -> str:
-    return hashlib.sha256(repr(config).encode()).hexdigest()
 
 
 def open_session(config, settings: dict[str, str], folder: Path, **kwargs) -> QuerySession:

@@ -20,6 +20,7 @@ File format (``"format": 1``)::
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -84,8 +85,12 @@ def save_session(folder: Path, session: Session) -> Path:
     return path
 
 
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
 def read_session(path: Path) -> Session:
-    """Read and check one session file.
+    """Read one session file and check each field's type and form.
 
     Raises:
         ArtifactError: naming the file and the key that is missing or wrong.
@@ -101,10 +106,48 @@ def read_session(path: Path) -> Session:
     missing = sorted(names - set(data) - {"answers", "complete", "stated_preference"})
     if missing:
         raise ArtifactError(f"{path}: missing key '{missing[0]}'")
-    for k, answer in enumerate(data.get("answers", [])):
-        if answer.get("answer") not in ANSWER_CODES or len(answer.get("pair", ())) != 2:
-            raise ArtifactError(f"{path}: key 'answers[{k}]': needs 'pair' [a, b] and 'answer' A, B or none")
+    answers = data.get("answers", [])
+    if not isinstance(answers, list):
+        raise ArtifactError(f"{path}: key 'answers': expected a list of {{'pair': [a, b], 'answer': A, B or none}}")
+    for k, answer in enumerate(answers):
+        pair = answer.get("pair") if isinstance(answer, dict) else None
+        if not isinstance(pair, list) or len(pair) != 2 or not all(_is_int(t) and t >= 0 for t in pair) \
+                or answer.get("answer") not in ANSWER_CODES:
+            raise ArtifactError(f"{path}: key 'answers[{k}]': needs 'pair' [a, b] of trajectory ids (integers >= 0) "
+                                "and 'answer' A, B or none")
+    for key in ("episode", "queries_total"):
+        if not _is_int(data[key]) or data[key] < (0 if key == "episode" else 1):
+            raise ArtifactError(f"{path}: key '{key}': {data[key]!r} is not an integer >= {0 if key == 'episode' else 1}")
+    beta = data["assumed_beta"]
+    if beta is not None and (isinstance(beta, bool) or not isinstance(beta, (int, float)) or not beta > 0):
+        raise ArtifactError(f"{path}: key 'assumed_beta': {beta!r} must be a number > 0 or null (noise-free)")
+    stated = data.get("stated_preference")
+    if stated is not None and (not _is_int(stated) or stated < 0):
+        raise ArtifactError(f"{path}: key 'stated_preference': {stated!r} is not a preference id")
+    if len(answers) > data["queries_total"]:
+        raise ArtifactError(f"{path}: key 'answers': {len(answers)} answers for 'queries_total' {data['queries_total']}")
     return Session(**{k: v for k, v in data.items() if k in names})
+
+
+def config_sha256(config) -> str:
+    """The study a session belongs to: a hash of its whole config."""
+    return hashlib.sha256(repr(config).encode()).hexdigest()
+
+
+def session_problem(session: Session, path: Path, config, trajectories: int, preferences: int) -> str | None:
+    """Why a well-formed session cannot be scored in this study, in one line naming the file
+    and the field; None when it can."""
+    if session.config_sha256 != config_sha256(config):
+        return (f"{path}: key 'config_sha256': the session belongs to another study ({session.config}, "
+                f"hash {session.config_sha256[:12]}…), not to this config")
+    if session.episode >= config.episodes.count:
+        return f"{path}: key 'episode': {session.episode} is not an episode of this study (0 to {config.episodes.count - 1})"
+    for k, answer in enumerate(session.answers):
+        if max(answer["pair"]) >= trajectories:
+            return f"{path}: key 'answers[{k}].pair': {answer['pair']} names a trajectory the pool does not have (0 to {trajectories - 1})"
+    if session.stated_preference is not None and session.stated_preference >= preferences:
+        return f"{path}: key 'stated_preference': {session.stated_preference} is not a preference id (0 to {preferences - 1})"
+    return None
 
 
 @dataclass(frozen=True)
@@ -118,20 +161,36 @@ class SessionSet:
         sessions: every session read, complete or not.
         complete: the sessions of the split, in its order.
         incomplete: ids of the sessions that stopped before their last query.
+        refused: one line per session file that was not read: the file and the field.
     """
 
     split: object
     sessions: tuple[Session, ...]
     complete: tuple[Session, ...]
     incomplete: tuple[str, ...]
+    refused: tuple[str, ...] = ()
 
 
-def load_sessions(folder: Path, queries: int) -> SessionSet:
-    """Every ``*.json`` session of ``folder``; the complete ones with ``queries`` answers form the split."""
+def load_sessions(folder: Path, queries: int, problem=lambda session, path: None) -> SessionSet:
+    """Every ``*.json`` session of ``folder`` that reads and that ``problem`` (a session and
+    its path -> one line or None) accepts; the complete ones with ``queries`` answers form the
+    split. The others are listed in :attr:`SessionSet.refused`, never scored."""
     from .dataset import DatasetSplit
 
     paths = sorted(Path(folder).glob("*.json")) if Path(folder).is_dir() else []
-    sessions = tuple(read_session(p) for p in paths)
+    accepted, refused = [], []
+    for path in paths:
+        try:
+            session = read_session(path)
+        except ArtifactError as error:
+            refused.append(str(error))
+            continue
+        why = problem(session, path)
+        if why is None:
+            accepted.append(session)
+        else:
+            refused.append(why)
+    sessions = tuple(accepted)
     complete = [s for s in sessions if s.complete and len(s.answers) == queries]
     pairs = np.array([[a["pair"] for a in s.answers] for s in complete], dtype=np.int64).reshape(len(complete), queries, 2)
     choices = np.array([[ANSWER_CODES[a["answer"]] for a in s.answers] for s in complete], dtype=np.int8).reshape(len(complete), queries)
@@ -139,7 +198,7 @@ def load_sessions(folder: Path, queries: int) -> SessionSet:
     arrays = {"preferences": np.unique(stated[stated >= 0]), "queries": pairs, "example_sequence": np.arange(len(complete)),
               "example_preference": stated, "choices_none": choices}
     return SessionSet(DatasetSplit("sessions", arrays), sessions, tuple(complete),
-                      tuple(s.session_id for s in sessions if not s.complete))
+                      tuple(s.session_id for s in sessions if not s.complete), tuple(refused))
 
 
 def evaluate_sessions(config, dataset_folder: Path, folder: Path, draws: int = 1000):
@@ -157,15 +216,18 @@ def evaluate_sessions(config, dataset_folder: Path, folder: Path, draws: int = 1
     from .posterior import exact_posterior, map_preference
     from .targets import answer_codes
 
-    found = load_sessions(folder, config.dataset.queries)
+    space = preference_space(config)
+    costs = np.asarray(load_npz(Path(dataset_folder) / "costs.npz")["costs"])
+    found = load_sessions(folder, config.dataset.queries,
+                          lambda session, path: session_problem(session, path, config, costs.shape[0], space.size))
     split = found.split
     stated = np.asarray(split.example_preference) >= 0
     counts = {"sessions": len(found.sessions), "complete": len(split), "incomplete": len(found.incomplete),
-              "with a stated preference": int(stated.sum())}
+              "with a stated preference": int(stated.sum()), "refused": len(found.refused)}
+    for line in found.refused:  # skipped, and said
+        print(f"refused: {line}")
     if not stated.any():
         return counts, None
-    space = preference_space(config)
-    costs = np.asarray(load_npz(Path(dataset_folder) / "costs.npz")["costs"])
     choice = load_choice_model(dataset_folder)
     rng = np.random.default_rng(np.random.SeedSequence([config.seed, 10]))
     predicted = np.array([map_preference(exact_posterior(np.asarray(split.queries)[[k]], np.zeros(1, np.int64),

@@ -142,7 +142,7 @@ def run_sessions(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strateg
                 score = rng.random((len(members), len(candidates)))
             else:
                 score = scores(strategy, _normalise(log_post), assumed[candidates], outcome_entropy[candidates])
-            pick = np.argmax(np.where(available, score, -np.inf), axis=1)  # never a pair already asked
+            pick = first_best(np.where(available, score, -np.inf))  # never a pair already asked
             available[np.arange(len(members)), pick] = False
             pair = candidates[pick]
             answer = choices_from_uniforms(user[pair, true[members]], uniforms[members, step])
@@ -153,6 +153,25 @@ def run_sessions(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strateg
             map_pref[members, step] = map_preference(post, rng)
         final[members] = post
     return Sessions(true, episode, asked, answers, map_pref, final)
+
+
+TIE_TOLERANCE = 1e-9  # scores closer than this to a row's best count as tied with it
+
+
+def first_best(score: np.ndarray, tolerance: float = TIE_TOLERANCE) -> np.ndarray:
+    """Argmax along the last axis with near-ties broken by a fixed rule: the first index whose
+    score lies within ``tolerance`` of the row's best (scores are nats or probability mass, of
+    order 1). Two pairs whose scores differ only in the last bits of a floating-point sum (which
+    differ between CPU types) give the same choice on every CPU.
+
+    Args:
+        score: shape (..., K); ``-inf`` marks what cannot be chosen.
+
+    Returns:
+        Shape (...): the chosen index of each row.
+    """
+    best = score.max(axis=-1, keepdims=True)
+    return np.argmax(score >= best - tolerance, axis=-1)
 
 
 def run_sessions_naive(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strategy: str, queries: int,
@@ -169,7 +188,7 @@ def run_sessions_naive(pool: QueryPool, true: np.ndarray, episode: np.ndarray, s
         log_post = np.zeros(assumed.shape[1])
         for step in range(queries):
             score = scores(strategy, _normalise(log_post[None]), assumed[candidates], outcome_entropy[candidates])[0]
-            pair = candidates.pop(int(np.argmax(score)))
+            pair = candidates.pop(int(first_best(score)))
             answer = int(choices_from_uniforms(user[pair, true[s]][None], uniforms[s, step : step + 1])[0])
             log_post = log_post + log_lik[pair, :, answer]
             asked[s, step] = pair
