@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prefstudy.chain.config import load_config
+from prefstudy.core.config import load_config
 from prefstudy.data.dataset import build_dataset
 from prefstudy.data.users import ChoiceModel
 from prefstudy.planning.preferences import preference_space

@@ -9,7 +9,7 @@ and the ratio of parallel (planner.workers) to one worker, measured in the same 
 import sys
 import time
 
-from prefstudy.chain.config import load_config
+from prefstudy.core.config import load_config
 from prefstudy.planning.compile import planning_task, study_episodes
 from prefstudy.planning.planner import SymKPlanner, solve_all
 from prefstudy.planning.preferences import preference_space

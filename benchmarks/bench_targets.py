@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prefstudy.chain.config import load_config
+from prefstudy.core.config import load_config
 from prefstudy.data.dataset import build_dataset, load_split
 from prefstudy.data.posterior import exact_posterior
 from prefstudy.data.targets import group_ids, pmf_targets

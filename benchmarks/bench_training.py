@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from prefstudy.chain.config import load_config
 from prefstudy.chain.notebook import open_study
+from prefstudy.core.config import load_config
 from prefstudy.learning.model import head_losses, pool_tensors
 from prefstudy.learning.train import BatchPlan, build_model
 from prefstudy.learning.training_stage import ModelSpec, split_examples

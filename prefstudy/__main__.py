@@ -1,5 +1,5 @@
 import sys
 
-from .chain.runner import main
+from .chain.cli import main
 
 sys.exit(main())

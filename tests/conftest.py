@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from prefstudy.chain.config import load_config
+from prefstudy.core.config import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -5,7 +5,7 @@ import pytest
 import torch
 from test_training import HEADS, tiny_config, tiny_examples, tiny_pool
 
-from prefstudy.chain.config import StudyConfig, load_config
+from prefstudy.core.config import StudyConfig, load_config
 from prefstudy.data.posterior import exact_posterior, marginals
 from prefstudy.data.users import choice_probabilities, sample_choices
 from prefstudy.learning.model import (
@@ -117,7 +117,7 @@ def test_selection_by_tpr_keeps_the_best_tpr_state_and_its_loss_weights(tmp_path
 
 
 def test_model_names_carry_their_architecture(tmp_path):
-    from prefstudy.chain.errors import ConfigError
+    from prefstudy.core.errors import ConfigError
     from prefstudy.learning.training_stage import ModelSpec
 
     spec = ModelSpec.parse("compositional_noisy_distribution_0.5")

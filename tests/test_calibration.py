@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from prefstudy.chain.config import load_config
+from prefstudy.core.config import load_config
 from prefstudy.data.calibration import calibration_sample, fit_kappa, paper_pr, pr_curves, pr_expectation
 from prefstudy.data.dataset import SPLITS, build_dataset, load_choice_model, load_split
 from prefstudy.data.posterior import exact_posterior

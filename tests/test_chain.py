@@ -4,11 +4,12 @@ import json
 
 import pytest
 
-from prefstudy.chain.artifacts import read_manifest
-from prefstudy.chain.config import load_config
-from prefstudy.chain.errors import ArtifactError
-from prefstudy.chain.runner import executed_name, publishable
+from prefstudy.chain.pending import executed_name
+from prefstudy.chain.publish import publishable
 from prefstudy.chain.stages import STAGES, Stage, is_fresh, variant_names
+from prefstudy.core.artifacts import read_manifest
+from prefstudy.core.config import load_config
+from prefstudy.core.errors import ArtifactError
 from tests.conftest import ROOT, run_chain
 
 

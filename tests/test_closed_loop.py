@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from prefstudy.chain.config import load_config
-from prefstudy.chain.errors import PlanningError
+from prefstudy.core.config import load_config
+from prefstudy.core.errors import PlanningError
 from prefstudy.evaluation import closed_loop
 from prefstudy.evaluation.closed_loop import (
     PlanBook,

@@ -3,8 +3,8 @@ import sys
 
 import pytest
 
-from prefstudy.chain.config import load_config
-from prefstudy.chain.errors import ConfigError
+from prefstudy.core.config import load_config
+from prefstudy.core.errors import ConfigError
 from tests.conftest import ROOT
 
 
@@ -61,8 +61,29 @@ def test_cli_reports_one_line_without_traceback(write_config):
 def test_manifest_sections_keep_each_heads_value_order():
     import json
 
-    from prefstudy.chain.config import StudyConfig
+    from prefstudy.core.config import StudyConfig
 
     section = json.loads(json.dumps(StudyConfig(name="x").section("preferences"), sort_keys=True))
     assert [v for v, _ in section["receptacle_final_state"]["values"]] == ["closed", "open", "no_preference"]
     assert [v for v, _ in section["subtask_order"]["values"]] == ["bowl_first", "fruit_first", "no_preference"]
+
+
+def test_the_ground_floor_names_the_kitchen_as_the_planning_layer_does():
+    from prefstudy.core.config import FEATURE_NAMES, RECEPTACLE_NAMES
+    from prefstudy.planning.features import FEATURES
+    from prefstudy.planning.kitchen import RECEPTACLES
+
+    assert FEATURE_NAMES == tuple(FEATURES) and RECEPTACLE_NAMES == RECEPTACLES
+
+
+def test_the_ground_floor_imports_nothing_else_of_the_package():
+    import ast
+    from pathlib import Path
+
+    core = Path(__file__).resolve().parent.parent / "prefstudy/core"
+    for path in core.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                assert node.level == 1 or (node.level == 2 and node.module is None), f"{path.name} imports {node.module}"
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                assert not node.module.startswith("prefstudy"), f"{path.name} imports {node.module}"

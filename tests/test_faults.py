@@ -15,10 +15,11 @@ import numpy as np
 import psutil
 import pytest
 
-from prefstudy.chain.artifacts import read_manifest
-from prefstudy.chain.config import load_config
-from prefstudy.chain.runner import RUNS_ROOT, RunLock, executed_ok
+from prefstudy.chain.pending import executed_ok
+from prefstudy.chain.runner import RUNS_ROOT, RunLock
 from prefstudy.chain.stages import is_fresh
+from prefstudy.core.artifacts import read_manifest
+from prefstudy.core.config import load_config
 from prefstudy.planning.planner import PlannerResult, _result_from_json, _result_to_json
 from tests.conftest import ROOT, run_chain
 
@@ -151,8 +152,8 @@ def test_missing_figures_are_redrawn(chain):
 
 
 def test_damaged_artifacts_give_one_line_naming_the_file(chain):
-    from prefstudy.chain.artifacts import load_npz
-    from prefstudy.chain.errors import ArtifactError
+    from prefstudy.core.artifacts import load_npz
+    from prefstudy.core.errors import ArtifactError
 
     train = stage(chain, "03_simulated_users/train.npz")
     data = train.read_bytes()
@@ -224,7 +225,7 @@ def test_smaller_cases(chain, tmp_path):
     import os
     import stat
 
-    from prefstudy.chain.artifacts import atomic_write_text
+    from prefstudy.core.artifacts import atomic_write_text
 
     empty = run_chain(chain, "--from", "05", "--to", "03")
     assert empty.returncode == 2 and "--from 05 --to 03: the range is empty" in one_line(empty)
@@ -244,8 +245,8 @@ def _umask():
 
 
 def test_a_bad_notebook_parameter_value_names_the_parameter():
-    from prefstudy.chain.config import StudyConfig
-    from prefstudy.chain.errors import ConfigError
+    from prefstudy.core.config import StudyConfig
+    from prefstudy.core.errors import ConfigError
     from prefstudy.planning.domain_files import soft_goal_table
     from prefstudy.planning.kitchen import Episode
 
@@ -350,12 +351,13 @@ def test_publishing_is_all_or_nothing(chain, tmp_path, monkeypatch, capsys):
     import os
     import shutil
 
-    from prefstudy.chain import runner
+    from prefstudy.chain import pending
+    from prefstudy.chain import publish as runner
     from prefstudy.chain.stages import STAGES
 
     notebooks = tmp_path / "notebooks"
     shutil.copytree(ROOT / "notebooks", notebooks)
-    monkeypatch.setattr(runner, "NOTEBOOKS", notebooks)
+    monkeypatch.setattr(pending, "NOTEBOOKS", notebooks)
     before = {p.name: p.read_bytes() for p in notebooks.iterdir()}
     calls = []
     real = runner.publishable

@@ -1,6 +1,6 @@
 import pytest
 
-from prefstudy.chain.errors import PlanningError, PrefstudyError
+from prefstudy.core.errors import PlanningError, PrefstudyError
 from prefstudy.planning.kitchen import (
     BOWL,
     FRIDGE,

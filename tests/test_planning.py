@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from prefstudy.chain.errors import PlanningError
+from prefstudy.core.errors import PlanningError
 from prefstudy.planning.compile import planning_task, study_episodes
 from prefstudy.planning.features import trajectory_features
 from prefstudy.planning.kitchen import Episode, habitat_solution
@@ -165,7 +165,7 @@ def test_symk_optimal_cost_matches_fast_downward_astar(tiny_config, tmp_path):
 def test_compiled_costs_agree_with_the_feature_code_on_the_whole_space(write_config):
     """The compilation (soft goals, end phase) and prefstudy.planning.features are two implementations
     of the same costs: planner cost = path units + W * scale * sum_n (w_n f_n + |w_n|)."""
-    from prefstudy.chain.config import load_config
+    from prefstudy.core.config import load_config
 
     config = load_config(write_config("episodes:\n  initially_open: [[cab_push_point_6, fridge_push_point]]\n", "full"))
     space = preference_space(config)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prefstudy.chain.artifacts import load_npz
+from prefstudy.core.artifacts import load_npz
 from prefstudy.data.dataset import load_choice_model
 from prefstudy.data.users import noise_free_choices
 from tests.conftest import ROOT

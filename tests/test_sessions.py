@@ -6,7 +6,7 @@ import re
 import numpy as np
 import pytest
 
-from prefstudy.chain.errors import ArtifactError
+from prefstudy.core.errors import ArtifactError
 from prefstudy.data.sessions import Session, load_sessions, read_session, save_session, session_path
 
 
@@ -66,7 +66,7 @@ def test_a_session_that_cannot_be_written_is_a_clear_error(tmp_path):
 
 
 def test_a_query_session_records_one_answer_per_query_and_resumes(tmp_path):
-    from prefstudy.chain.config import StudyConfig
+    from prefstudy.core.config import StudyConfig
     from prefstudy.data.query_app import QuerySession
     from prefstudy.data.users import ChoiceModel
     from prefstudy.evaluation.active import QueryPool

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from prefstudy.chain.config import DatasetConfig, StudyConfig, TrainingConfig
-from prefstudy.chain.errors import ArtifactError
+from prefstudy.core.config import DatasetConfig, StudyConfig, TrainingConfig
+from prefstudy.core.errors import ArtifactError
 from prefstudy.learning.model import PreferenceNet, head_losses, pool_tensors
 from prefstudy.learning.train import Examples, GridPoint, build_model, load_checkpoint, predict, train_one
 from prefstudy.planning.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode, habitat_solution

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from prefstudy.chain.config import load_config
-from prefstudy.chain.errors import ArtifactError, ConfigError
+from prefstudy.core.config import load_config
+from prefstudy.core.errors import ArtifactError, ConfigError
 from prefstudy.data.dataset import (
     SPLITS,
     build_dataset,
@@ -153,7 +153,7 @@ def test_bad_user_and_dataset_config(write_config, text, message):
 
 
 def test_splits_are_memory_mapped_not_copied(tmp_path):
-    from prefstudy.chain.artifacts import atomic_save_npz, load_npz
+    from prefstudy.core.artifacts import atomic_save_npz, load_npz
 
     arrays = {"a": np.arange(24, dtype=np.int16).reshape(4, 6), "f": np.asfortranarray(np.ones((3, 2))),
               "empty": np.zeros((0, 3), dtype=np.float32)}

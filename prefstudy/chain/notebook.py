@@ -7,9 +7,9 @@ import ast
 import os
 from typing import Any
 
-from .artifacts import PROJECT_ROOT
-from .config import StudyConfig, load_config
-from .errors import ConfigError
+from ..core.artifacts import PROJECT_ROOT
+from ..core.config import StudyConfig, load_config
+from ..core.errors import ConfigError
 from .lifetime import kernel_dies_with_its_child
 
 _EFFECTIVE: dict[str, Any] = {}

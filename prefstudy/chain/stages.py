@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .artifacts import (
+from ..core.artifacts import (
     atomic_write_bytes,
     atomic_write_text,
     data_root,
@@ -23,8 +23,8 @@ from .artifacts import (
     stage_dir,
     write_manifest,
 )
-from .config import SCHEDULING_KEYS, StudyConfig
-from .errors import ArtifactError
+from ..core.config import SCHEDULING_KEYS, StudyConfig
+from ..core.errors import ArtifactError
 
 
 @dataclass(frozen=True)

@@ -22,8 +22,8 @@ import socket
 import time
 from pathlib import Path
 
-from .artifacts import DATA_ROOT_ENV, FIGURES_ROOT_ENV, PROJECT_ROOT, data_root, figures_root
-from .errors import PrefstudyError
+from ..core.artifacts import DATA_ROOT_ENV, FIGURES_ROOT_ENV, PROJECT_ROOT, data_root, figures_root
+from ..core.errors import PrefstudyError
 from .stages import is_fresh
 
 CANCEL_WAIT_S = 10.0  # how long cancelled tasks get to stop their notebooks (runner.STOP_GRACE_S, and some)
@@ -36,7 +36,7 @@ def execute_task(args: list[str], env: dict[str, str], root: str) -> tuple[int, 
         The exit status, the child's last ``error:`` line (empty when it succeeded), and the
         seconds it ran.
     """
-    from .runner import execute_error, start_execute, stop_trees
+    from .children import execute_error, start_execute, stop_trees
 
     host = socket.gethostname()
     for path in (root, env[DATA_ROOT_ENV]):
@@ -99,7 +99,7 @@ def ray_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell
     """
     import ray
 
-    from .runner import missing_artifacts, stale_variants
+    from .pending import missing_artifacts, stale_variants
 
     todo = stale_variants(config, spec, config_path, runs_dir, force, cell_timeout_s)
     total = len(config.training.models)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..chain.errors import ConfigError
+from ..core.errors import ConfigError
 from .dataset import calibration_examples
 from .targets import answer_codes, choice_codes
 from .users import CHOICE_MODELS, ChoiceModel, beta_label, choices_from_uniforms

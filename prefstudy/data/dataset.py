@@ -27,9 +27,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..chain.artifacts import atomic_save_npz, atomic_write_json, load_npz
-from ..chain.config import StudyConfig
-from ..chain.errors import ArtifactError
+from ..core.artifacts import atomic_save_npz, atomic_write_json, load_npz
+from ..core.config import StudyConfig
+from ..core.errors import ArtifactError
 from ..planning.preferences import PreferenceSpace
 from .users import ChoiceModel, noise_free_choices, sample_choices
 

@@ -22,7 +22,7 @@ from urllib.parse import parse_qs
 
 import numpy as np
 
-from ..chain.errors import ArtifactError, PrefstudyError
+from ..core.errors import ArtifactError, PrefstudyError
 from ..evaluation.active import STRATEGIES, QueryPool, _entropy, first_best, scores
 from .sessions import (
     ANSWER_CODES,

@@ -29,8 +29,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..chain.artifacts import atomic_write_text
-from ..chain.errors import ArtifactError
+from ..core.artifacts import atomic_write_text
+from ..core.errors import ArtifactError
 from .users import NONE, A, B
 
 SESSION_FORMAT = 1
@@ -209,7 +209,7 @@ def evaluate_sessions(config, dataset_folder: Path, folder: Path, draws: int = 1
         (counts, rows): a dict of how many sessions there are, complete, incomplete and with a
         stated preference; evaluation rows as notebook 04's (None when no session can be scored).
     """
-    from ..chain.artifacts import load_npz
+    from ..core.artifacts import load_npz
     from ..evaluation.scoring import TestContext, evaluate
     from ..planning.preferences import preference_space
     from .dataset import DatasetSplit, load_choice_model

@@ -121,7 +121,7 @@ def parse_beta(text: str) -> float | None:
     Raises:
         PrefstudyError: for anything else, naming the value.
     """
-    from ..chain.errors import PrefstudyError
+    from ..core.errors import PrefstudyError
 
     if str(text).strip().lower() in ("none", "∅"):
         return None

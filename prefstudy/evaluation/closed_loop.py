@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..chain.artifacts import atomic_write_text
-from ..chain.config import StudyConfig
-from ..chain.errors import PlanningError
+from ..core.artifacts import atomic_write_text
+from ..core.config import StudyConfig
+from ..core.errors import PlanningError
 from ..data.users import beta_label
 from ..planning.compile import PlanningTask, expected_cost_task, planning_task
 from ..planning.features import trajectory_features

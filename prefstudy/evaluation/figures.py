@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from ..chain.artifacts import atomic_write_bytes, record_figure
+from ..core.artifacts import atomic_write_bytes, record_figure
 from .table import BETA_MD, BETA_ORDER
 
 PNG_DPI = 200

@@ -9,8 +9,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from ..chain.artifacts import atomic_write_text, read_manifest, stage_dir
-from ..chain.config import StudyConfig
+from ..core.artifacts import atomic_write_text, read_manifest, stage_dir
+from ..core.config import StudyConfig
 from .figures import styled
 from .table import BETA_MD, BETA_ORDER, EXTENSION_COLUMNS, TABLE1_COLUMNS, beta_columns, table1_latex, table1_markdown
 

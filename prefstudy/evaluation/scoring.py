@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..chain.artifacts import atomic_save_npz, load_npz
-from ..chain.config import StudyConfig
+from ..core.artifacts import atomic_save_npz, load_npz
+from ..core.config import StudyConfig
 from ..data.baselines import perfectly_rational, uniform_chance
 from ..data.dataset import SPLITS, DatasetSplit, load_choice_model, load_split
 from ..data.posterior import exact_posterior, map_preference

@@ -25,9 +25,9 @@ from typing import Callable
 import numpy as np
 import torch
 
-from ..chain.artifacts import atomic_write_bytes
-from ..chain.config import SCHEDULING_KEYS, StudyConfig, TrainingConfig
-from ..chain.errors import ArtifactError
+from ..core.artifacts import atomic_write_bytes
+from ..core.config import SCHEDULING_KEYS, StudyConfig, TrainingConfig
+from ..core.errors import ArtifactError
 from .model import ARCHITECTURES, ModelConfig, PoolTensors, PreferenceNet, UncertaintyWeights, head_losses
 
 

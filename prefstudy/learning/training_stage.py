@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 import torch
 
-from ..chain.artifacts import load_npz
-from ..chain.config import StudyConfig, split_model_name
+from ..core.artifacts import load_npz
+from ..core.config import StudyConfig, split_model_name
 from ..data.dataset import load_choice_model, load_split
 from ..data.posterior import exact_posterior, marginals
 from ..data.users import beta_label

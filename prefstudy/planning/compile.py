@@ -17,7 +17,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from ..chain.config import PlannerConfig, StudyConfig
+from ..core.config import PlannerConfig, StudyConfig
 from .features import feature_indicators
 from .kitchen import STEP_COST, Episode, generate_episodes
 from .pddl import SoftGoal, domain_pddl, pddl3_problem, problem_pddl

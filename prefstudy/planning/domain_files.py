@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..chain.artifacts import atomic_write_json, atomic_write_text
-from ..chain.config import StudyConfig
-from ..chain.errors import ArtifactError, ConfigError
+from ..core.artifacts import atomic_write_json, atomic_write_text
+from ..core.config import StudyConfig
+from ..core.errors import ArtifactError, ConfigError
 from .compile import PlanningTask, pddl3_task, planning_task, soft_goals, study_episodes
 from .kitchen import (
     GOALS,

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..chain.errors import PlanningError, PrefstudyError
+from ..core.errors import PlanningError, PrefstudyError
 
 ROBOT = "robot_0"
 START = "robot_start"

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Protocol
 
-from ..chain.artifacts import atomic_write_text
+from ..core.artifacts import atomic_write_text
 from .compile import PlanningTask
 
 GroundAction = tuple[str, tuple[str, ...]]

@@ -15,9 +15,9 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from ..chain.artifacts import atomic_write_text
-from ..chain.config import StudyConfig
-from ..chain.errors import PlanningError, PrefstudyError
+from ..core.artifacts import atomic_write_text
+from ..core.config import StudyConfig
+from ..core.errors import PlanningError, PrefstudyError
 from .compile import PlanningTask
 from .features import trajectory_features
 from .kitchen import Episode

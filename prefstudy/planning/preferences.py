@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ..chain.config import StudyConfig
+from ..core.config import StudyConfig
 
 
 def value_index_table(head_sizes: tuple[int, ...]) -> np.ndarray:

@@ -11,7 +11,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..chain.errors import PlanningError, PrefstudyError
+from ..core.errors import PlanningError, PrefstudyError
 from .kitchen import (
     Episode,
     State,
@@ -127,7 +127,7 @@ def _habitat_fact(fact: str) -> str:
 
 
 def write_trajectory_json(path: Path, trajectory: Trajectory) -> None:
-    from ..chain.artifacts import atomic_write_text
+    from ..core.artifacts import atomic_write_text
 
     atomic_write_text(Path(path), json.dumps(trajectory_to_json(trajectory), indent=1) + "\n")
 

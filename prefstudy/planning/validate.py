@@ -5,7 +5,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from ..chain.errors import PlanningError
+from ..core.errors import PlanningError
 
 Action = tuple[str, tuple[str, ...]]
 

@@ -1,7 +1,7 @@
 """Study configuration: YAML files loaded into typed, frozen dataclasses.
 
 Every key is checked: an unknown key, a wrong type or an out-of-range value raises
-:class:`~prefstudy.chain.errors.ConfigError` with one line naming the file, the key and what is
+:class:`~prefstudy.core.errors.ConfigError` with one line naming the file, the key and what is
 allowed.
 """
 
@@ -17,9 +17,13 @@ from typing import Any
 
 import yaml
 
-from ..planning.features import FEATURES
-from ..planning.kitchen import RECEPTACLES
 from .errors import ConfigError
+
+# What the config names of the kitchen, as plain data (the ground floor imports nothing of the
+# package; tests/test_config.py checks that these are prefstudy.planning's own).
+FEATURE_NAMES = ("receptacles_open", "receptacles_operated", "fruit_before_bowl")  # planning.features.FEATURES
+RECEPTACLE_NAMES = ("fridge_push_point", "cab_push_point_4", "cab_push_point_5", "cab_push_point_6",
+                    "cab_push_point_7")  # planning.kitchen.RECEPTACLES
 
 
 def _range(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False, choices: tuple = ()) -> dict:
@@ -40,7 +44,7 @@ class EpisodesConfig:
 class SubPreferenceConfig:
     """One sub-preference: the feature it weighs and the weight of each value."""
 
-    feature: str = field(metadata=_range(choices=tuple(FEATURES)))
+    feature: str = field(metadata=_range(choices=FEATURE_NAMES))
     values: dict[str, float] = field(default_factory=dict)
 
 
@@ -347,9 +351,9 @@ def _validate(config: StudyConfig, file: str) -> None:
             raise ConfigError(f"{file}: key 'training.{key}': give a non-empty list of positive values")
     for i, subset in enumerate(config.episodes.initially_open or ()):
         for r in subset:
-            if r not in RECEPTACLES:
+            if r not in RECEPTACLE_NAMES:
                 raise ConfigError(
-                    f"{file}: key 'episodes.initially_open[{i}]': unknown receptacle {r!r}; allowed: {', '.join(RECEPTACLES)}"
+                    f"{file}: key 'episodes.initially_open[{i}]': unknown receptacle {r!r}; allowed: {', '.join(RECEPTACLE_NAMES)}"
                 )
 
 

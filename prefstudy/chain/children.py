@@ -1,0 +1,88 @@
+"""The runner's children: one ``python -m prefstudy execute`` process per notebook, each in a
+session of its own (so that Ctrl-C reaches the runner alone), and how they are stopped."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import IO
+
+from ..core.artifacts import PROJECT_ROOT
+
+RUNNER_ENV = "PREFSTUDY_RUNNER_PID"  # an execute child's parent, which it dies with
+STOP_GRACE_S = 4.0  # how long interrupted kernels get to clean up before they are killed
+
+
+def start_execute(args: list[str], env: dict[str, str] | None = None, cwd: Path | str = PROJECT_ROOT) -> tuple[subprocess.Popen, IO[str]]:
+    """``python -m prefstudy execute ARGS`` in a child process of its own session, its stderr
+    in a temporary file (a file, not a pipe: a chatty notebook cannot block on it)."""
+    log = tempfile.TemporaryFile(mode="w+")
+    env = {**(os.environ if env is None else env), RUNNER_ENV: str(os.getpid())}
+    process = subprocess.Popen([sys.executable, "-m", "prefstudy", "execute", *args], cwd=cwd, env=env,
+                               stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
+    return process, log
+
+
+def execute_error(log: IO[str], returncode: int) -> str:
+    """What a finished ``execute`` child reports: its last ``error:`` line; without one (a
+    kernel that died, say) its exit status and the last line it wrote."""
+    log.seek(0)
+    lines = [line.strip() for line in log if line.strip()]
+    errors = [line[len("error: "):] for line in lines if line.startswith("error: ")]
+    if errors:
+        return errors[-1]
+    return f"exited with status {returncode}" + (f" ({lines[-1][:300]})" if lines else "")
+
+
+class Child:
+    """One notebook executing in a child process (its own session)."""
+
+    def __init__(self, label: str, variant: str | None, args: list[str]) -> None:
+        self.label = label
+        self.variant = variant
+        self.started = time.perf_counter()
+        self.process, self.log = start_execute(args)
+
+    def error(self) -> str:
+        return execute_error(self.log, self.process.returncode)
+
+
+def _descendants(pid: int) -> list:
+    import psutil
+
+    try:
+        parent = psutil.Process(pid)
+        return [parent, *parent.children(recursive=True)]
+    except psutil.NoSuchProcess:
+        return []
+
+
+def stop_trees(pids: list[int]) -> None:
+    """Interrupt every process of these trees (kernels and planners included: the kernels run
+    their cleanup on KeyboardInterrupt), then kill whatever is left after a grace period."""
+    import psutil
+
+    processes = [p for pid in pids for p in _descendants(pid)]
+    for p in processes:
+        try:
+            p.send_signal(signal.SIGINT)
+        except psutil.NoSuchProcess:
+            pass
+    _, alive = psutil.wait_procs(processes, timeout=STOP_GRACE_S)
+    for p in alive:
+        try:
+            p.kill()
+        except psutil.NoSuchProcess:
+            pass
+    psutil.wait_procs(alive, timeout=2)
+
+
+def stop_children(children: list[Child]) -> None:
+    stop_trees([c.process.pid for c in children])
+    for c in children:
+        c.process.wait()

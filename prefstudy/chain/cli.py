@@ -1,0 +1,59 @@
+"""``python -m prefstudy``: the command line of the runner, the sweep and the runner's
+children."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import signal
+import sys
+from pathlib import Path
+
+from ..core.errors import PrefstudyError
+from .children import RUNNER_ENV
+from .lifetime import PARENT_ENV, die_with_parent
+from .runner import RUNS_ROOT, _interrupted_status, execute_stage, run_chain, terminate_as_interrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m prefstudy")
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="execute the notebook chain with papermill")
+    sweep = sub.add_parser("sweep", help="the same, with the training runs as tasks of Ray (embedded, or a cluster)")
+    for parser_ in (run, sweep):
+        parser_.add_argument("--config", required=True, type=Path)
+        parser_.add_argument("--from", dest="start")
+        parser_.add_argument("--to", dest="stop")
+        parser_.add_argument("--force", action="store_true", help="rerun stages even when their artifacts are fresh")
+        parser_.add_argument("--publish", action="store_true", help="copy the executed notebooks back to notebooks/")
+        parser_.add_argument("--runs-dir", type=Path, default=RUNS_ROOT,
+                             help="where executed notebooks go (default: runs/ at the project root)")
+        parser_.add_argument("--cell-timeout", type=int, default=1800, help="seconds a notebook cell may run")
+    sweep.add_argument("--address", help="join this Ray cluster (e.g. HEAD:6379) instead of starting Ray on this machine")
+    execute = sub.add_parser("execute", help="(internal) execute one notebook; the runner's child process")
+    execute.add_argument("notebook", type=Path)
+    execute.add_argument("output", type=Path)
+    execute.add_argument("config", type=Path)
+    execute.add_argument("timeout", type=int)
+    execute.add_argument("model", nargs="?")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "execute":
+            die_with_parent(int(os.environ.get(RUNNER_ENV, "0")) or None)  # the runner's pid
+            os.environ[PARENT_ENV] = str(os.getpid())  # the kernel dies with this process in turn
+            execute_stage(args.notebook, args.output, args.config, args.timeout, None if args.model is None else {"model": args.model})
+        else:
+            signal.signal(signal.SIGTERM, terminate_as_interrupt)
+            run_models = None
+            if args.command == "sweep":
+                from .sweep import ray_stage  # Ray is imported only for a sweep
+
+                run_models = functools.partial(ray_stage, address=args.address)
+            run_chain(args.config, args.start, args.stop, args.force, args.publish, args.runs_dir, args.cell_timeout, run_models)
+    except PrefstudyError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return _interrupted_status()
+    return 0
