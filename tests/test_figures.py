@@ -112,4 +112,4 @@ def test_table1_html_has_every_cell_and_its_interval():
     rows = pd.DataFrame([{"model": "PR", "beta_eval": b, "metric": m, "estimate": 0.5, "low": 0.4, "high": 0.6, "n": 10}
                          for b in ("none", "10", "1", "0.5") for m in ("TPR", "AOR")])
     html = table1_html(table1_cells(rows), "TPR")
-    assert html.count("<small>[0.40, 0.60]</small>") == 4 and html.count("<td") >= 4 * 15
+    assert html.count(">0.40–0.60</small>") == 4 and html.count("<td") >= 4 * 15

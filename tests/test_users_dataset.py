@@ -110,7 +110,7 @@ def test_splits_are_disjoint_and_deterministic(tmp_path, write_config):
     shown = example_queries(splits["test"], tuple(range(len(episode_index))), space, 2)
     first = splits["test"].queries[0]
     assert [(a, b) for a, b, _ in shown] == [tuple(first[0]), tuple(first[1])]
-    assert shown[0][2].startswith(f"Which would you prefer?  A user who wants {space.label(int(splits['test'].example_preference[0]))}")
+    assert shown[0][2].startswith(f"Query 1: which do you prefer?  A user who wants {space.words(int(splits['test'].example_preference[0]))} ")
     train_values = space.value_indices[splits["train"].preferences]
     assert all(len(set(train_values[:, n])) == 3 for n in range(3))
 

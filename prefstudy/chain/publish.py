@@ -56,7 +56,7 @@ def default_variant(spec) -> str | None:
 def publish(runs_dir: Path, stages: list) -> None:
     """Copy the executed notebooks back to ``notebooks/`` as a set: all are checked and written
     beside their targets first, then renamed over them with Ctrl-C and SIGTERM held back, so
-    that an interruption leaves ``notebooks/`` all old (and says so) or all new."""
+    that an interruption leaves ``notebooks/`` all old or all new, and says which."""
     staged: list[tuple[Path, Path]] = []
     renamed = False
     try:
@@ -70,13 +70,17 @@ def publish(runs_dir: Path, stages: list) -> None:
             temporary = target.with_name(f".{target.name}.publishing")
             temporary.write_text(json.dumps(publishable(json.loads(executed.read_text())), indent=1, ensure_ascii=False) + "\n")
             staged.append((temporary, target))
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        held: list[int] = []  # Ctrl-C and SIGTERM wait until every notebook is renamed
+        previous = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             for temporary, target in staged:
                 os.replace(temporary, target)
             renamed = True
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, held)  # a held Ctrl-C arrives here
+            for s, handler in previous.items():
+                signal.signal(s, handler)
+        if held:
+            raise KeyboardInterrupt
     except (KeyboardInterrupt, SystemExit):
         if renamed:
             print("interrupted after publishing: every notebook in notebooks/ is new", file=sys.stderr, flush=True)

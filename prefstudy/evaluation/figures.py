@@ -291,8 +291,9 @@ def regret_figure(rows: pd.DataFrame, predictors: list[str]) -> Figure:
     axes[1].set_xlim(0, 1)
     axes[0].set_yticks(y, predictors)
     axes[0].invert_yaxis()
-    axes[1].legend(loc="lower right")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=len(betas), bbox_to_anchor=(0.5, 1.0))
     fig.text(0.5, -0.01, "Points: means over users and episodes; bars: 95% bootstrap intervals over query sequences.",
              ha="center", va="top", fontsize=8)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
     return fig

@@ -187,21 +187,24 @@ def split_figure(table: pd.DataFrame) -> Figure:
         ax.set_xlabel("TPR")
         ax.grid(axis="x", alpha=0.3)
     axes[0, 0].invert_yaxis()
-    axes[0, 0].legend(title="split", loc="lower right")
-    fig.tight_layout()
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, title="split", loc="lower center", ncol=len(names), bbox_to_anchor=(0.5, 0.0))
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     return fig
 
 
 def split_view(table: pd.DataFrame) -> pd.DataFrame:
-    """:func:`split_comparison` for reading: one row per model, per beta_eval each split's
-    TPR and their difference."""
-    wide = table.unstack("beta_eval")
-    wide = wide.reindex(index=list(dict.fromkeys(table.index.get_level_values(0))))
-    wide.columns = wide.columns.set_names(["", "beta_eval"])
-    ordered = [(c, b) for b in BETA_ORDER for c in table.columns if (c, b) in wide.columns]
-    out = wide[ordered]
-    out.columns = pd.MultiIndex.from_tuples([(f"β_eval = {BETA_MD[b]}", c) for c, b in ordered], names=["", "split"])
-    return out.rename_axis(index="model")
+    """:func:`split_comparison` for reading: one row per model, one column per beta_eval, each
+    cell "first split's TPR → second's (difference)"."""
+    names = [c for c in table.columns if "−" not in c]
+    out = {}
+    for beta in [b for b in BETA_ORDER if b in table.index.get_level_values(1)]:
+        part = table.xs(beta, level="beta_eval")
+        out[f"β_eval = {BETA_MD[beta]}"] = [f"{a:.3f} → {b:.3f} ({b - a:+.3f})" for a, b in zip(part[names[0]], part[names[1]])]
+        index = part.index
+    frame = pd.DataFrame(out, index=index).rename_axis(index="model")
+    frame.columns.name = f"TPR: {names[0]} → {names[1]}"
+    return frame
 
 
 def robustness_table(matched: pd.DataFrame, other: pd.DataFrame, models: list[str], names: tuple[str, str]) -> pd.DataFrame:
@@ -217,7 +220,9 @@ def robustness_table(matched: pd.DataFrame, other: pd.DataFrame, models: list[st
             row[f"Bayes-optimal ({name})"] = tpr.get(("Bayes-optimal", beta))
             row[f"ratio ({name})"] = row[f"TPR ({name})"] / row[f"Bayes-optimal ({name})"] if row[f"TPR ({name})"] is not None else None
         out.append(row)
-    return pd.DataFrame(out).set_index(["model", "β"]).astype(float).round(3)
+    frame = pd.DataFrame(out).set_index(["model", "β"]).astype(float)
+    frame.columns = pd.MultiIndex.from_tuples([tuple(c[:-1].split(" (")[::-1]) for c in frame.columns], names=["choice model", ""])
+    return frame
 
 
 def best_paper_model(config: StudyConfig) -> str | None:

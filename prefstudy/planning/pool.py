@@ -200,10 +200,10 @@ def export_examples(folder: Path, pool: TrajectoryPool) -> list[str]:
 
 
 def cost_table(pool: TrajectoryPool, space: PreferenceSpace, trajectory_ids: list[int], preference_ids: list[int]) -> pd.DataFrame:
-    """Features and costs of a few trajectories under a few preferences."""
+    """Features and costs of a few trajectories under a few preferences: a row per feature
+    and per preference's cost, a column per trajectory."""
     features = pool.feature_matrix(space)[trajectory_ids]
     costs = features @ space.weights[preference_ids].T
-    frame = pd.DataFrame(features, columns=list(space.features), index=[f"trajectory {i}" for i in trajectory_ids])
-    for k, p in enumerate(preference_ids):
-        frame[f"cost | {space.label(p)}"] = costs[:, k]
-    return frame.round(3)
+    rows = {f"feature: {name}": features[:, n] for n, name in enumerate(space.features)}
+    rows.update({f"cost for {space.words(p)}": costs[:, k] for k, p in enumerate(preference_ids)})
+    return pd.DataFrame(rows, index=[f"trajectory {i}" for i in trajectory_ids]).T

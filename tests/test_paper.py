@@ -1,0 +1,37 @@
+"""The paper's Table I as reference data, and the agreement measures (issue 23)."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from prefstudy.data.calibration import paper_pr
+from prefstudy.evaluation.paper import PAPER_MODELS, agreement, paper_table1, spearman, versus_paper
+
+
+def test_the_reference_table_has_the_papers_96_cells_in_its_layout():
+    paper = paper_table1()
+    assert len(paper) == 96 and paper.paper.notna().all()
+    assert list(dict.fromkeys(paper.model)) == [*PAPER_MODELS, "PR"]
+    assert list(dict.fromkeys(zip(paper.metric, paper.beta_eval))) == [(m, b) for m in ("TPR", "AOR") for b in ("none", "10", "1", "0.5")]
+    pr = paper[paper.model == "PR"].set_index(["metric", "beta_eval"]).paper
+    assert {k: pr[k] for k in pr.index} == paper_pr()  # the PR column the calibration reads
+    first = paper.set_index(["metric", "beta_eval", "model"]).paper
+    assert first["TPR", "none", "distribution_none"] == 0.72 and first["AOR", "0.5", "noisy_distribution_0.5"] == 0.13
+
+
+def test_spearman_ranks_with_ties_averaged():
+    assert spearman(np.array([1, 2, 3, 4]), np.array([1, 3, 2, 4])) == pytest.approx(0.8)
+    assert spearman(np.array([1, 2, 3]), np.array([3, 2, 1])) == pytest.approx(-1.0)
+    assert spearman(np.array([1, 1, 2]), np.array([5, 5, 9])) == pytest.approx(1.0)
+
+
+def test_agreement_over_the_model_cells_only():
+    paper = paper_table1()
+    cells = paper.rename(columns={"paper": "estimate"}).assign(low=0.0, high=1.0)
+    cells.loc[cells.model == "PR", "estimate"] += 0.1
+    stats = agreement(versus_paper(cells, paper))
+    assert stats["model_cells"] == 88 and stats["spearman_rho"] == 1.0 and stats["mean_abs_delta"] == 0.0
+    assert stats["PR_mean_abs_delta"] == pytest.approx(0.1)
+    one = versus_paper(cells[cells.model.isin(["single_none", "PR"])], paper)
+    assert agreement(one)["model_cells"] == 8
+    assert isinstance(pd.DataFrame([agreement(one)]), pd.DataFrame)
