@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from prefstudy.chain.config import load_config
-from prefstudy.chain.errors import ArtifactError, ConfigError
+from prefstudy.core.config import load_config
+from prefstudy.core.errors import ArtifactError, ConfigError
 from prefstudy.data.dataset import (
     SPLITS,
     build_dataset,
@@ -110,7 +110,7 @@ def test_splits_are_disjoint_and_deterministic(tmp_path, write_config):
     shown = example_queries(splits["test"], tuple(range(len(episode_index))), space, 2)
     first = splits["test"].queries[0]
     assert [(a, b) for a, b, _ in shown] == [tuple(first[0]), tuple(first[1])]
-    assert shown[0][2].startswith(f"Which would you prefer?  A user who wants {space.label(int(splits['test'].example_preference[0]))}")
+    assert shown[0][2].startswith(f"Query 1: which do you prefer?  A user who wants {space.words(int(splits['test'].example_preference[0]))} ")
     train_values = space.value_indices[splits["train"].preferences]
     assert all(len(set(train_values[:, n])) == 3 for n in range(3))
 
@@ -153,7 +153,7 @@ def test_bad_user_and_dataset_config(write_config, text, message):
 
 
 def test_splits_are_memory_mapped_not_copied(tmp_path):
-    from prefstudy.chain.artifacts import atomic_save_npz, load_npz
+    from prefstudy.core.artifacts import atomic_save_npz, load_npz
 
     arrays = {"a": np.arange(24, dtype=np.int16).reshape(4, 6), "f": np.asfortranarray(np.ones((3, 2))),
               "empty": np.zeros((0, 3), dtype=np.float32)}
