@@ -1,5 +1,5 @@
 # The embedded default: the whole study at reduced scale (nbval re-executes it in CI). Omitted
-# keys take the defaults of prefstudy/chain/config.py (users.kappa: fit, the three-outcome users).
+# keys take the defaults of prefstudy/core/config.py (users.kappa: fit, the three-outcome users).
 seed: 0
 episodes:
   count: 4

@@ -50,7 +50,7 @@ def test_save_figure_writes_a_print_png_and_a_pdf(tmp_path):
 @pytest.mark.parametrize("png", sorted(p.name for p in (ROOT / "figures/default").glob("*.png") if p.name not in SCREENSHOTS))
 def test_every_committed_figure_is_print_ready(png):
     path = ROOT / "figures/default" / png
-    assert png_dpi(path) >= 200, f"{png}: {png_dpi(path):.0f} dpi"
+    assert round(png_dpi(path)) >= 200, f"{png}: {png_dpi(path):.0f} dpi"  # pHYs holds whole pixels per metre
     assert path.with_suffix(".pdf").is_file(), f"{png}: no PDF beside it"
 
 
@@ -113,3 +113,10 @@ def test_table1_html_has_every_cell_and_its_interval():
                          for b in ("none", "10", "1", "0.5") for m in ("TPR", "AOR")])
     html = table1_html(table1_cells(rows), "TPR")
     assert html.count(">0.40–0.60</small>") == 4 and html.count("<td") >= 4 * 15
+
+
+def test_beta_labels_write_none_as_the_empty_set():
+    from prefstudy.evaluation.table import beta_labels
+
+    frame = beta_labels(pd.DataFrame({"β (users)": ["none", "10"], "TPR none": [0.5, 0.6], "n": [1, 2]}))
+    assert list(frame.columns) == ["β (users)", "TPR ∅", "n"] and frame["β (users)"].tolist() == ["∅", "10"]

@@ -35,6 +35,16 @@ def beta_columns(table: pd.DataFrame, name: str = "β_eval") -> pd.DataFrame:
     return out
 
 
+def beta_labels(frame: pd.DataFrame) -> pd.DataFrame:
+    """A table for reading with beta written the one way: "none" becomes ∅ in column names
+    ("TPR none" -> "TPR ∅") and in the cells of columns that hold beta labels."""
+    out = frame.rename(columns=lambda c: c.replace("none", "∅") if isinstance(c, str) else c)
+    for column in out.columns:
+        if isinstance(column, str) and "β" in column and not pd.api.types.is_numeric_dtype(out[column]):
+            out[column] = out[column].map(lambda v: BETA_MD.get(v, v))
+    return out
+
+
 def beta_rows(table: pd.DataFrame, level: str = "beta_eval") -> pd.DataFrame:
     """A table indexed (also) by beta labels, in the one order and spelling."""
     frame = table.reset_index()
