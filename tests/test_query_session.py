@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from prefstudy.core.artifacts import load_npz
+from prefstudy.core.config import load_config
 from prefstudy.data.dataset import load_choice_model
 from prefstudy.data.users import noise_free_choices
 from tests.conftest import ROOT
@@ -29,8 +30,8 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 from tests.test_browser import free_port  # noqa: E402
 
 PREFERENCE = 7  # the scripted participant's preference (noise-free)
-BUTTON = {0: "A", 1: "B", 2: "no preference"}  # prefstudy.data.users codes A, B, NONE
 SCREENSHOT = ROOT / "figures/default/query_session.png"
+FINAL_SCREENSHOT = ROOT / "figures/default/query_session_final.png"
 LOOK_S = 1.0  # the participant looks at each pair this long (the page ignores clicks in its first 0.6 s: repeats)
 
 
@@ -38,8 +39,10 @@ LOOK_S = 1.0  # the participant looks at each pair this long (the page ignores c
 def voila(chain):
     port = free_port()
     env = {**os.environ, "MPLBACKEND": "agg"}  # chain's PREFSTUDY_DATA / _FIGURES are set by its fixture
-    server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), "notebooks/09_query_session.ipynb", "--no-browser",
-                               f"--port={port}", "--Voila.ip=127.0.0.1", '--TagRemovePreprocessor.remove_cell_tags={"reader"}'],
+    from prefstudy.session.page import write_participant_notebook
+
+    served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", chain / "session/09_query_session.ipynb")
+    server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), str(served), "--no-browser", f"--port={port}", "--Voila.ip=127.0.0.1"],
                               cwd=ROOT, env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 90
@@ -54,71 +57,132 @@ def voila(chain):
     server.wait(timeout=20)
 
 
-def wait_for_query(page, number) -> None:
-    page.wait_for_selector(f"[data-query='{number}']", timeout=120_000)
+def page_state(page) -> dict:
+    """The page's state, mirrored in its hidden ``span.page-state`` (step, query, left, right, session)."""
+    page.wait_for_selector("span.page-state", state="attached", timeout=120_000)
+    return page.evaluate("() => ({...document.querySelector('span.page-state').dataset})")
 
 
-def shown(page) -> tuple[str, tuple[int, int]]:
-    text = page.inner_text("small[data-pair]")
-    a, b = page.get_attribute("small[data-pair]", "data-pair").split(",")
-    return text.split("session ")[1].split(" ")[0], (int(a), int(b))
+def wait_for_step(page, step, query=None) -> dict:
+    selector = f"span.page-state[data-step='{step}']" + (f"[data-query='{query}']" if query is not None else "")
+    page.wait_for_selector(selector, state="attached", timeout=120_000)
+    return page_state(page)
 
 
-def answer_for(costs, tau, pair) -> str:
-    code = noise_free_choices(costs[[pair[0]], PREFERENCE], costs[[pair[1]], PREFERENCE], tau)[0]
-    return BUTTON[int(code)]
+def answer_for(costs, tau, left, right) -> str:
+    """The button a noise-free participant with PREFERENCE clicks for the pair shown."""
+    code = noise_free_choices(costs[[left], PREFERENCE], costs[[right], PREFERENCE], tau)[0]
+    return ("I prefer A", "I prefer B", "No preference")[int(code)]
 
 
 def saved(folder, session_id) -> dict:
     return json.loads((folder / "sessions" / f"{session_id}.json").read_text())
 
 
+def inside_viewport(page, name) -> bool:
+    box = page.get_by_role("button", name=name, exact=True).bounding_box()
+    size = page.viewport_size
+    return box is not None and box["y"] >= 0 and box["y"] + box["height"] <= size["height"] and box["x"] + box["width"] <= size["width"]
+
+
+def state_my_preference(page, space) -> None:
+    """Answer the questions about the participant's own preference (PREFERENCE)."""
+    from prefstudy.session.page import question
+
+    for sub, value in zip(space.sub_preferences, space.value_indices[PREFERENCE]):
+        words = dict((i, w) for w, i in question(sub)[1])[int(value)]
+        group = page.locator(".widget-radio-box").nth(list(space.sub_preferences).index(sub))
+        group.get_by_label(words, exact=True).check()
+
+
 def test_a_participant_answers_ten_queries(voila):
+    from prefstudy.planning.preferences import preference_space
+
     url, data = voila
     costs = np.asarray(load_npz(data / "03_simulated_users/costs.npz")["costs"])
     choice = load_choice_model(data / "03_simulated_users")
+    space = preference_space(load_config(ROOT / "configs/smoke.yaml"))
     wait = time.sleep
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
-        page = browser.new_page(viewport={"width": 1440, "height": 1000})
+        page = browser.new_page(viewport={"width": 1366, "height": 768})
         page.goto(url + "?config=configs/smoke.yaml", timeout=120_000)
-        wait_for_query(page, 1)
+        session_id = wait_for_step(page, "consent")["session"]
         assert "participants' page" not in page.inner_text("body")  # the reader's cell (tag "reader") is left out
-        session_id, pair = shown(page)
-        page.get_by_role("button", name=answer_for(costs, choice.tau, pair), exact=True).dblclick()
-        wait_for_query(page, 2)
+        page.get_by_role("button", name="I agree, start").click()
+        wait_for_step(page, "instructions")
+        page.get_by_role("button", name="Start the questions").click()
+        state = wait_for_step(page, "query", 1)
+        body = page.inner_text("body")
+        assert session_id not in body and "trajectory" not in body and "posterior" not in body  # blind
+        assert all(inside_viewport(page, n) for n in ("I prefer A", "I prefer B", "No preference"))  # no scrolling at 1366x768
+        wait(LOOK_S)  # the participant looks at the pair (a click in the first 0.6 s would count as a repeat)
+        page.get_by_role("button", name=answer_for(costs, choice.tau, int(state["left"]), int(state["right"])), exact=True).dblclick()
+        wait_for_step(page, "query", 2)
         wait(LOOK_S)  # a second click's callback, if any, has run by now
         assert len(saved(data, session_id)["answers"]) == 1  # the double click recorded one answer
         for number in range(2, 11):
             if number == 6:  # a plain reload starts a new session and loses nothing; the URL resumes the old one
                 page.reload(timeout=120_000)
-                wait_for_query(page, 1)
-                assert shown(page)[0] != session_id and len(saved(data, session_id)["answers"]) == 5
+                assert wait_for_step(page, "consent")["session"] != session_id and len(saved(data, session_id)["answers"]) == 5
                 page.goto(url + f"?config=configs/smoke.yaml&session={session_id}", timeout=120_000)
-                wait_for_query(page, 6)
-            current, pair = shown(page)
-            assert current == session_id
+                wait_for_step(page, "query", 6)
+            state = page_state(page)
+            assert state["session"] == session_id
             wait(LOOK_S)
-            if number == 7:  # mid-session: the two storyboards and the marginals after six answers
-                page.screenshot(path=str(SCREENSHOT), full_page=True)
-            page.get_by_role("button", name=answer_for(costs, choice.tau, pair), exact=True).click()
-            wait_for_query(page, number + 1 if number < 10 else "done")
+            if number == 7:
+                page.screenshot(path=str(SCREENSHOT))  # what a participant sees at 1366x768
+            page.get_by_role("button", name=answer_for(costs, choice.tau, int(state["left"]), int(state["right"])), exact=True).click()
+            if number < 10:
+                wait_for_step(page, "query", number + 1)
+        wait_for_step(page, "state")
         record = saved(data, session_id)
         assert record["complete"] and [a["query"] for a in record["answers"]] == list(range(1, 11))
-        # the page's inferred preference is the exact posterior's MAP for those answers
+        pairs = [tuple(a["pair"]) for a in record["answers"]]
+        assert len(set(pairs)) == 10  # never a pair twice, across the resume
+        lefts = [a["left"] == a["pair"][0] for a in record["answers"]]
+        assert any(lefts) and not all(lefts)  # both side orders were shown
+        save = page.get_by_role("button", name="Save my answers")
+        assert save.is_disabled() and "[data-preference]" not in page.content()  # nothing revealed before it is asked
+        state_my_preference(page, space)
+        page.wait_for_function("() => [...document.querySelectorAll('button')].some(b => b.textContent.includes('Save my answers') && !b.disabled)",
+                               timeout=30_000)  # enabled once every question is answered
+        save.click()
+        wait_for_step(page, "reveal")
+        record = saved(data, session_id)
+        assert record["stated_preference"] == PREFERENCE and record["stated_at"] <= now_iso()  # saved before the reveal
+        # the inferred preference is the exact posterior's MAP for those answers
         pairs = np.array([a["pair"] for a in record["answers"]])
         codes = np.array([{"A": 0, "B": 1, "none": 2}[a["answer"]] for a in record["answers"]])
         likelihood = choice.probabilities(costs[pairs[:, 0]], costs[pairs[:, 1]], record["assumed_beta"])  # (L, |P|, 3)
         posterior = np.log(np.maximum(likelihood[np.arange(10), :, codes], 1e-300)).sum(axis=0)
         assert int(page.get_attribute("[data-preference]", "data-preference")) == int(np.argmax(posterior))
-        assert SCREENSHOT.stat().st_size > 10_000
-        # a sessions folder that cannot be written: the page says so, and the answer is not lost from view
+        page.get_by_label("Yes", exact=True).check()
+        page.get_by_role("button", name="Finish").click()
+        page.wait_for_selector(".finished", timeout=60_000)
+        assert saved(data, session_id)["reveal_answer"] == "yes"
+        page.screenshot(path=str(FINAL_SCREENSHOT), full_page=True)
+        # resumed after stating: the stated preference is kept, Save is not offered again
+        page.goto(url + f"?config=configs/smoke.yaml&session={session_id}", timeout=120_000)
+        wait_for_step(page, "reveal")
+        assert page.get_by_role("button", name="Save my answers").count() == 0
+        # the experimenter's view shows what participants never see
+        page.goto(url + f"?config=configs/smoke.yaml&session={session_id}&experimenter=1", timeout=120_000)
+        wait_for_step(page, "reveal")
+        assert session_id in page.inner_text(".experimenter") and "file:" in page.inner_text(".experimenter")
+        # a sessions folder that cannot be written: the page says so
         shutil.move(data / "sessions", data / "sessions_kept")
         (data / "sessions").write_text("not a folder")
         page.goto(url + "?config=configs/smoke.yaml", timeout=120_000)
-        wait_for_query(page, 1)
-        wait(LOOK_S)
-        page.get_by_role("button", name="A", exact=True).click()
+        wait_for_step(page, "consent")
+        page.get_by_role("button", name="I agree, start").click()
         page.wait_for_selector(".save-error", timeout=60_000)
         assert "the session cannot be saved" in page.inner_text(".save-error")
         browser.close()
+    assert SCREENSHOT.stat().st_size > 10_000 and FINAL_SCREENSHOT.stat().st_size > 10_000
+
+
+def now_iso() -> str:
+    from prefstudy.session.files import now
+
+    return now()

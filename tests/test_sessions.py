@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from prefstudy.core.errors import ArtifactError
-from prefstudy.data.sessions import Session, load_sessions, read_session, save_session, session_path
+from prefstudy.session.files import Session, load_sessions, read_session, save_session, session_path
 
 
 def session(session_id, answers, complete, stated=None):
@@ -67,9 +67,9 @@ def test_a_session_that_cannot_be_written_is_a_clear_error(tmp_path):
 
 def test_a_query_session_records_one_answer_per_query_and_resumes(tmp_path):
     from prefstudy.core.config import StudyConfig
-    from prefstudy.data.query_app import QuerySession
     from prefstudy.data.users import ChoiceModel
     from prefstudy.evaluation.active import QueryPool
+    from prefstudy.session.query import QuerySession
 
     costs = np.random.default_rng(0).normal(size=(12, 27))
     pairs = np.array([[i, i + 1] for i in range(11)])
@@ -88,7 +88,7 @@ def test_a_query_session_records_one_answer_per_query_and_resumes(tmp_path):
 
 
 def test_sessions_that_do_not_belong_to_the_study_are_refused_and_listed(tmp_path, tiny_config):
-    from prefstudy.data.sessions import config_sha256, session_problem
+    from prefstudy.session.files import config_sha256, session_problem
 
     def saved(session_id, **fields):
         original = session(session_id, [((1, 2), "A"), ((3, 4), "B"), ((5, 6), "none")], True, 4)
@@ -114,3 +114,73 @@ def test_sessions_that_do_not_belong_to_the_study_are_refused_and_listed(tmp_pat
     assert f"{far.name}: key 'episode': 99 is not an episode of this study" in refused
     assert f"{pool.name}: key 'answers[1].pair': [3, 400] names a trajectory the pool does not have" in refused
     assert "20261213T000000-00000014.json: not a readable session file" in refused and len(sessions.refused) == 4
+
+
+def test_sides_are_counterbalanced_recorded_and_answers_kept_in_trajectory_terms(tmp_path):
+    from prefstudy.core.config import StudyConfig
+    from prefstudy.data.users import ChoiceModel
+    from prefstudy.evaluation.active import QueryPool
+    from prefstudy.session.query import QuerySession
+
+    costs = np.random.default_rng(0).normal(size=(40, 27))
+    candidates = QueryPool(np.array([[i, i + 1] for i in range(39)]), np.zeros(39, dtype=np.int64), costs)
+    kwargs = {"candidates": candidates, "choice": ChoiceModel(0.1, 1.0), "assumed_beta": 10.0, "strategy": "random",
+              "episode": 0, "queries": 10, "folder": tmp_path}
+    sides = []
+    for seed in range(6):
+        session = QuerySession(StudyConfig(name="t"), **kwargs, rng=np.random.default_rng(seed))
+        assert session.step == "consent"
+        session.consent()
+        assert session.step == "queries"
+        for query in range(1, 11):
+            a, b = session.current_pair()
+            left, right = session.current_sides()
+            assert {left, right} == {a, b}
+            sides.append(left == a)
+            session.answer_side(query, "left")  # the participant always clicks the left one
+            recorded = session.session.answers[-1]
+            assert recorded["pair"] == [a, b] and recorded["left"] == left
+            assert recorded["answer"] == ("A" if left == a else "B")  # in trajectory terms, whatever the side
+        assert session.step == "state"
+        session.state(5)
+        assert session.step == "reveal"
+        again = QuerySession(StudyConfig(name="t"), **kwargs, rng=np.random.default_rng(99),
+                             resume=read_session(session_path(tmp_path, session.session.session_id)))
+        assert again.step == "reveal" and again.session.stated_preference == 5 and again.session.stated_at
+        assert [again.left_is_a(q) for q in range(1, 11)] == [session.left_is_a(q) for q in range(1, 11)]
+    assert 0.25 < np.mean(sides) < 0.75  # both sides, about equally often
+
+
+def test_a_session_asking_for_more_queries_than_pairs_is_refused(tmp_path):
+    from prefstudy.core.config import StudyConfig
+    from prefstudy.core.errors import PrefstudyError
+    from prefstudy.data.users import ChoiceModel
+    from prefstudy.evaluation.active import QueryPool
+    from prefstudy.session.query import QuerySession
+
+    candidates = QueryPool(np.array([[0, 1], [1, 2]]), np.zeros(2, dtype=np.int64), np.zeros((3, 27)))
+    with pytest.raises(PrefstudyError, match="fewer than 10 queries"):
+        QuerySession(StudyConfig(name="t"), candidates, ChoiceModel(0.1, 1.0), 10.0, "random", 0, 10, tmp_path,
+                     np.random.default_rng(0))
+
+
+def test_sessions_export_to_one_csv_row_per_answer(isolated, tiny_config, capsys):
+    import dataclasses
+
+    import pandas as pd
+
+    from prefstudy.core.artifacts import atomic_save_npz, data_root, stage_dir
+    from prefstudy.session.files import config_sha256, export_sessions
+
+    atomic_save_npz(stage_dir(tiny_config.name, "03_simulated_users") / "costs.npz", costs=np.zeros((36, 27)))
+    folder = data_root() / tiny_config.name / "sessions"
+    answers = [((k, k + 1), "AB"[k % 2]) for k in range(tiny_config.dataset.queries)]
+    kept = dataclasses.replace(session("20261213T000000-00000020", answers, True, 1), queries_total=len(answers),
+                               config_sha256=config_sha256(tiny_config))
+    kept.answers[0]["left"] = 1
+    save_session(folder, kept)
+    save_session(folder, dataclasses.replace(kept, session_id="20261213T000000-00000021", config_sha256="0" * 64))
+    rows = pd.read_csv(export_sessions(tiny_config, isolated / "all.csv"))
+    assert rows.session.unique().tolist() == [kept.session_id] and len(rows) == len(answers)
+    assert rows.loc[0, ["A", "B", "left", "answer"]].tolist() == [0, 1, 1, "A"]
+    assert "the session belongs to another study" in capsys.readouterr().err

@@ -10,6 +10,8 @@ import signal
 import sys
 from pathlib import Path
 
+from ..core.artifacts import PROJECT_ROOT
+from ..core.config import load_config
 from ..core.errors import PrefstudyError
 from .children import RUNNER_ENV
 from .lifetime import PARENT_ENV, die_with_parent
@@ -37,9 +39,25 @@ def main(argv: list[str] | None = None) -> int:
     execute.add_argument("config", type=Path)
     execute.add_argument("timeout", type=int)
     execute.add_argument("model", nargs="?")
+    sessions = sub.add_parser("sessions", help="a study with people: its page and its saved sessions")
+    sessions.add_argument("action", choices=["export", "page"],
+                          help="export: every complete, valid session to one CSV; page: the notebook Voila serves")
+    sessions.add_argument("--config", type=Path, help="the study (export)")
+    sessions.add_argument("--out", type=Path, help="the file to write (export: default data/<config>/sessions.csv)")
     args = parser.parse_args(argv)
     try:
-        if args.command == "execute":
+        if args.command == "sessions" and args.action == "export":
+            from ..session.files import export_sessions
+
+            if args.config is None:
+                raise PrefstudyError("sessions export: give the study's --config (e.g. configs/default.yaml)")
+            print(f"wrote {export_sessions(load_config(args.config), args.out)}")
+        elif args.command == "sessions":
+            from ..session.page import write_participant_notebook
+
+            out = args.out or RUNS_ROOT / "session" / "09_query_session.ipynb"
+            print(f"wrote {write_participant_notebook(PROJECT_ROOT / 'notebooks/09_query_session.ipynb', out)}")
+        elif args.command == "execute":
             die_with_parent(int(os.environ.get(RUNNER_ENV, "0")) or None)  # the runner's pid
             os.environ[PARENT_ENV] = str(os.getpid())  # the kernel dies with this process in turn
             execute_stage(args.notebook, args.output, args.config, args.timeout, None if args.model is None else {"model": args.model})

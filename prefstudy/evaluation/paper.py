@@ -72,7 +72,8 @@ def versus_html(versus: pd.DataFrame, reading: str) -> str:
                 continue
             c = index.loc[(model, metric, beta)]
             cells.append(f"<td style='text-align:center'>{estimate_html(c.ours, c.low, c.high)}<br>"
-                         f"<small style='white-space:nowrap'>paper {c.paper:.2f}, Δ {c.delta:+.2f}</small></td>")
+                         f"<small style='white-space:nowrap'>paper {c.paper:.2f}</small><br>"
+                         f"<small style='white-space:nowrap'>Δ {c.delta:+.2f}</small></td>")
         rows.append(f"<tr><th style='text-align:left'>{model}</th>{''.join(cells)}</tr>")
     return (f"<table><caption>Ours against the paper: {reading}</caption><thead>{head}</thead>"
             f"<tbody>{''.join(rows)}</tbody></table>")

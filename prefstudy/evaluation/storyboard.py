@@ -227,12 +227,13 @@ def draw_storyboard(ax: plt.Axes, trajectory: Trajectory, title: str = "", legen
     ax.set_title(title, fontsize=FONT_SIZE + 2, fontweight="bold", loc="left")
 
 
-def storyboard_figure(trajectories: list[Trajectory], titles: list[str]) -> Figure:
-    """One storyboard per trajectory, two per row, every panel at the longest plan's height."""
+def storyboard_figure(trajectories: list[Trajectory], titles: list[str], height: float | None = None) -> Figure:
+    """One storyboard per trajectory, two per row, every panel at the longest plan's height (or
+    ``height`` inches, to match storyboards drawn apart, as the query page's A and B are)."""
     n = len(trajectories)
     cols = min(n, 2)
     rows = int(np.ceil(n / cols))
-    height = storyboard_height(trajectories)
+    height = storyboard_height(trajectories) if height is None else height
     fig = plt.figure(figsize=(PANEL_WIDTH * cols, (height + TITLE_INCHES) * rows))
     for k, (trajectory, title) in enumerate(zip(trajectories, titles)):
         row, col = divmod(k, cols)

@@ -1,4 +1,4 @@
-"""Query sessions with people (notebook 09): the session file, and sessions as a dataset split.
+"""The session file of a query session with a person, and sessions as a dataset split.
 
 A session is saved atomically to ``data/<config>/sessions/<session-id>.json`` after every
 answer, so a closed or crashed page keeps every answer given; a session without all its
@@ -11,10 +11,16 @@ File format (``"format": 1``)::
     {"format": 1, "session_id": "...", "config": "default", "config_sha256": "...",
      "package_version": "...", "assumed_beta": 10.0 | null, "strategy": "random",
      "episode": 0, "queries_total": 10, "started_at": "ISO 8601", "complete": false,
-     "stated_preference": null | int,
-     "answers": [{"query": 1, "pair": [a, b], "answer": "A" | "B" | "none",
+     "consented_at": "..." | null, "stated_preference": null | int, "stated_at": "..." | null,
+     "reveal_answer": null | "yes" | "partly" | "no",
+     "answers": [{"query": 1, "pair": [a, b], "left": a | b, "answer": "A" | "B" | "none",
                   "asked_at": "...", "answered_at": "...",
                   "shown": {"exact_posterior_map": p, "model": "..." | null, "model_map": p | null}}]}
+
+The answers are in trajectory terms: ``pair`` is the test pool's pair (its first trajectory is
+"A"), ``left`` the one shown on the left (the side is drawn per session and query, seeded by the
+session id: counterbalanced, and the same when a session resumes), so an analysis never needs
+the side. ``stated_preference`` is asked before the robot shows what it inferred.
 """
 
 from __future__ import annotations
@@ -31,10 +37,11 @@ import pandas as pd
 
 from ..core.artifacts import atomic_write_text
 from ..core.errors import ArtifactError
-from .users import NONE, A, B
+from ..data.users import NONE, A, B
 
 SESSION_FORMAT = 1
 ANSWER_CODES = {"A": A, "B": B, "none": NONE}
+REVEAL_ANSWERS = ("yes", "partly", "no")  # "Is this how you would want it done?"
 
 
 def now() -> str:
@@ -57,6 +64,9 @@ class Session:
     answers: list[dict] = field(default_factory=list)
     complete: bool = False
     stated_preference: int | None = None
+    consented_at: str | None = None
+    stated_at: str | None = None
+    reveal_answer: str | None = None
 
     def to_json(self) -> str:
         return json.dumps({"format": SESSION_FORMAT, **dataclasses.asdict(self)}, indent=1)
@@ -103,7 +113,7 @@ def read_session(path: Path) -> Session:
     if not isinstance(data, dict) or data.get("format") != SESSION_FORMAT:
         raise ArtifactError(f"{path}: key 'format': expected {SESSION_FORMAT}")
     names = {f.name for f in dataclasses.fields(Session)}
-    missing = sorted(names - set(data) - {"answers", "complete", "stated_preference"})
+    missing = sorted(names - set(data) - {"answers", "complete", "stated_preference", "consented_at", "stated_at", "reveal_answer"})
     if missing:
         raise ArtifactError(f"{path}: missing key '{missing[0]}'")
     answers = data.get("answers", [])
@@ -115,6 +125,8 @@ def read_session(path: Path) -> Session:
                 or answer.get("answer") not in ANSWER_CODES:
             raise ArtifactError(f"{path}: key 'answers[{k}]': needs 'pair' [a, b] of trajectory ids (integers >= 0) "
                                 "and 'answer' A, B or none")
+        if "left" in answer and answer["left"] not in pair:
+            raise ArtifactError(f"{path}: key 'answers[{k}].left': {answer['left']!r} is not one of the pair {pair}")
     for key in ("episode", "queries_total"):
         if not _is_int(data[key]) or data[key] < (0 if key == "episode" else 1):
             raise ArtifactError(f"{path}: key '{key}': {data[key]!r} is not an integer >= {0 if key == 'episode' else 1}")
@@ -126,6 +138,8 @@ def read_session(path: Path) -> Session:
         raise ArtifactError(f"{path}: key 'stated_preference': {stated!r} is not a preference id")
     if len(answers) > data["queries_total"]:
         raise ArtifactError(f"{path}: key 'answers': {len(answers)} answers for 'queries_total' {data['queries_total']}")
+    if data.get("reveal_answer") not in (None, *REVEAL_ANSWERS):
+        raise ArtifactError(f"{path}: key 'reveal_answer': {data['reveal_answer']!r} is not one of {', '.join(REVEAL_ANSWERS)} or null")
     return Session(**{k: v for k, v in data.items() if k in names})
 
 
@@ -175,7 +189,7 @@ def load_sessions(folder: Path, queries: int, problem=lambda session, path: None
     """Every ``*.json`` session of ``folder`` that reads and that ``problem`` (a session and
     its path -> one line or None) accepts; the complete ones with ``queries`` answers form the
     split. The others are listed in :attr:`SessionSet.refused`, never scored."""
-    from .dataset import DatasetSplit
+    from ..data.dataset import DatasetSplit
 
     paths = sorted(Path(folder).glob("*.json")) if Path(folder).is_dir() else []
     accepted, refused = [], []
@@ -210,11 +224,11 @@ def evaluate_sessions(config, dataset_folder: Path, folder: Path, draws: int = 1
         stated preference; evaluation rows as notebook 04's (None when no session can be scored).
     """
     from ..core.artifacts import load_npz
+    from ..data.dataset import DatasetSplit, load_choice_model
+    from ..data.posterior import exact_posterior, map_preference
+    from ..data.targets import answer_codes
     from ..evaluation.scoring import TestContext, evaluate
     from ..planning.preferences import preference_space
-    from .dataset import DatasetSplit, load_choice_model
-    from .posterior import exact_posterior, map_preference
-    from .targets import answer_codes
 
     space = preference_space(config)
     costs = np.asarray(load_npz(Path(dataset_folder) / "costs.npz")["costs"])
@@ -239,3 +253,29 @@ def evaluate_sessions(config, dataset_folder: Path, folder: Path, draws: int = 1
     context = TestContext(scored, costs, answer_codes(np.asarray(split.queries), costs, choice.tau),
                           np.zeros(space.size, bool), space, config, choice, np.zeros(0, np.int64))
     return counts, pd.DataFrame(evaluate(context, predicted[stated], None, "exact posterior (people)", config.seed, draws))
+
+
+def export_sessions(config, out: Path | None = None) -> Path:
+    """Every complete session of the study that passes the checks of :func:`session_problem`,
+    one row per answer, to a CSV (default ``data/<config>/sessions.csv``), written atomically;
+    refused sessions are listed on stderr."""
+    import sys
+
+    from ..core.artifacts import data_root, load_npz, stage_dir
+    from ..planning.preferences import preference_space
+
+    costs = np.asarray(load_npz(stage_dir(config.name, "03_simulated_users") / "costs.npz")["costs"])
+    size = preference_space(config).size
+    found = load_sessions(data_root() / config.name / "sessions", config.dataset.queries,
+                          lambda session, path: session_problem(session, path, config, costs.shape[0], size))
+    for line in found.refused:
+        print(f"refused: {line}", file=sys.stderr)
+    rows = [{"session": s.session_id, "query": a["query"], "A": a["pair"][0], "B": a["pair"][1], "left": a.get("left"),
+             "answer": a["answer"], "asked_at": a["asked_at"], "answered_at": a["answered_at"],
+             "stated_preference": s.stated_preference, "reveal_answer": s.reveal_answer, "assumed_beta": s.assumed_beta,
+             "strategy": s.strategy, "episode": s.episode} for s in found.complete for a in s.answers]
+    out = Path(out) if out is not None else data_root() / config.name / "sessions.csv"
+    columns = ["session", "query", "A", "B", "left", "answer", "asked_at", "answered_at", "stated_preference",
+               "reveal_answer", "assumed_beta", "strategy", "episode"]
+    atomic_write_text(out, pd.DataFrame(rows, columns=columns).to_csv(index=False))
+    return out

@@ -1,0 +1,224 @@
+"""The logic of a query session with a person: which pair next, on which side, the posterior,
+saving after every answer. It never draws (:mod:`prefstudy.session.page` does).
+
+The URL's query string picks the session: ``?session=<id>`` resumes a saved one (its answers
+are kept; the next query is the first unanswered one), no ``session`` starts a new one,
+``?config=configs/X.yaml`` reads another run's artifacts, ``?experimenter=1`` shows the
+experimenter's panel.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+from urllib.parse import parse_qs
+
+import numpy as np
+
+from ..core.errors import ArtifactError, PrefstudyError
+from ..data.users import ChoiceModel
+from ..evaluation.active import STRATEGIES, QueryPool, _entropy, first_best, scores
+from .files import (
+    ANSWER_CODES,
+    Session,
+    config_sha256,
+    new_session_id,
+    now,
+    read_session,
+    save_session,
+    session_path,
+)
+
+SIDES = ("left", "right", "none")  # what a participant clicks: "I prefer A" (left), "I prefer B" (right), "No preference"
+
+
+def page_settings(config: str, session: str) -> dict:
+    """The notebook's parameters, overridden by the served page's URL query string (Voilà puts
+    it in the kernel's ``QUERY_STRING``): ``config``, ``session`` and ``experimenter``."""
+    query = parse_qs(os.environ.get("QUERY_STRING", ""))
+    return {"config": query.get("config", [config])[0], "session": query.get("session", [session])[0],
+            "experimenter": query.get("experimenter", [""])[0] in ("1", "true", "yes")}
+
+
+class QuerySession:
+    """One participant's session over the test split's pairs of one episode.
+
+    Args:
+        candidates: the test split's pairs (:func:`prefstudy.evaluation.active.test_query_pool`).
+        choice: the choice model whose likelihood the posterior uses, at ``assumed_beta``.
+        predict: optionally ``f(queries (1, l, 2), choices (1, l)) -> (name, marginals, preference id)``,
+            a learned model's prediction shown beside the exact posterior (:func:`model_predictor`).
+        resume: a saved session to continue, or None for a new one.
+    """
+
+    def __init__(self, config, candidates: QueryPool, choice: ChoiceModel, assumed_beta: float | None, strategy: str,
+                 episode: int, queries: int, folder: Path, rng: np.random.Generator, predict=None,
+                 resume: Session | None = None) -> None:
+        from .. import __version__
+
+        strategy = strategy if resume is None else resume.strategy  # a resumed session keeps its own settings
+        if strategy not in STRATEGIES:
+            raise PrefstudyError(f"strategy {strategy!r}: use one of {', '.join(STRATEGIES)}")
+        self.folder, self.rng, self.predict, self.strategy = Path(folder), rng, predict, strategy
+        self.assumed_beta = assumed_beta if resume is None else resume.assumed_beta
+        episode = episode if resume is None else resume.episode
+        self.pair_ids = np.flatnonzero(candidates.episode == episode)
+        total = queries if resume is None else resume.queries_total
+        if len(self.pair_ids) < total:  # a pair is never asked twice
+            raise PrefstudyError(f"episode {episode} has {len(self.pair_ids)} test pairs, fewer than {total} queries")
+        self.pairs = candidates.pairs[self.pair_ids]
+        self.likelihood = candidates.likelihood(choice, self.assumed_beta)[self.pair_ids]  # (C, |P|, 3)
+        self.log_likelihood = np.log(np.maximum(self.likelihood, 1e-300))
+        self.outcome_entropy = _entropy(self.likelihood)  # (C, |P|), for information gain
+        self.session = resume or Session(new_session_id(rng), config.name, config_sha256(config), __version__,
+                                         assumed_beta, strategy, int(episode), queries, now())
+        self.log_post = np.zeros(self.likelihood.shape[1])
+        self.asked: list[int] = []
+        for answer in self.session.answers:  # a resumed session: replay its answers
+            index = self._index_of(answer["pair"])
+            self.asked.append(index)
+            self.log_post += self.log_likelihood[index, :, ANSWER_CODES[answer["answer"]]]
+        self.error: str | None = None
+        self.model_marginals: list[np.ndarray] | None = None
+        self.current = None if self.done else self._next()
+        self.asked_at = now()
+
+    @property
+    def done(self) -> bool:
+        return len(self.session.answers) >= self.session.queries_total
+
+    @property
+    def posterior(self) -> np.ndarray:
+        """Shape (|P|,): the exact posterior (uniform prior) at the assumed beta."""
+        post = np.exp(self.log_post - self.log_post.max())
+        return post / post.sum()
+
+    def map_preference(self) -> int:
+        return int(np.argmax(self.posterior))
+
+    def current_pair(self) -> tuple[int, int]:
+        """The current query's pair (A, B) as the test pool holds it."""
+        a, b = self.pairs[self.current]
+        return int(a), int(b)
+
+    def left_is_a(self, query: int) -> bool:
+        """Whether query ``query`` (1-based) shows A on the left: a coin drawn from the session id
+        and the query's number, so the side is counterbalanced across participants and the same
+        when a session resumes."""
+        digest = hashlib.sha256(f"{self.session.session_id}/{query}".encode()).digest()
+        return digest[0] < 128
+
+    def current_sides(self) -> tuple[int, int]:
+        """(left, right): the trajectories shown on each side for the current query."""
+        a, b = self.current_pair()
+        return (a, b) if self.left_is_a(len(self.session.answers) + 1) else (b, a)
+
+    def answer_side(self, query: int, side: str) -> bool:
+        """Record a click ("left", "right" or "none") on query ``query`` in trajectory terms (see
+        :meth:`answer`)."""
+        if side == "none":
+            return self.answer(query, "none")
+        left_is_a = self.left_is_a(query)
+        return self.answer(query, "A" if (side == "left") == left_is_a else "B")
+
+    def _index_of(self, pair) -> int:
+        hits = np.flatnonzero((self.pairs[:, 0] == pair[0]) & (self.pairs[:, 1] == pair[1]))
+        if not len(hits):
+            raise ArtifactError(f"session {self.session.session_id}: pair {pair} is not a test pair of its episode")
+        return int(hits[0])
+
+    def _next(self) -> int:
+        available = np.ones(len(self.pairs), bool)
+        available[self.asked] = False
+        if self.strategy == "random":
+            score = self.rng.random(len(self.pairs))
+        else:
+            score = scores(self.strategy, self.posterior[None, :], self.likelihood, self.outcome_entropy)[0]
+        return int(first_best(np.where(available, score, -np.inf)))
+
+    def answer(self, query: int, answer: str) -> bool:
+        """Record ``answer`` to query number ``query`` (1-based) and save; False, recording
+        nothing, when that query was already answered (a double click) or the session is over.
+        A failed save keeps the answer in memory and sets :attr:`error`."""
+        if self.done or query != len(self.session.answers) + 1:
+            return False
+        a, b = self.current_pair()
+        self.asked.append(self.current)
+        self.log_post += self.log_likelihood[self.current, :, ANSWER_CODES[answer]]
+        self.session.answers.append({"query": query, "pair": [a, b], "left": a if self.left_is_a(query) else b, "answer": answer,
+                                     "asked_at": self.asked_at, "answered_at": now()})
+        shown = {"exact_posterior_map": self.map_preference(), "model": None, "model_map": None}
+        if self.predict is not None:
+            name, self.model_marginals, predicted = self.predict(self.pairs[self.asked][None, :, :], self.choices()[None, :])
+            shown.update(model=name, model_map=int(predicted))
+        self.session.answers[-1]["shown"] = shown
+        self.session.complete = self.done
+        self.save()
+        if not self.done:
+            self.current = self._next()
+            self.asked_at = now()
+        return True
+
+    def choices(self) -> np.ndarray:
+        return np.array([ANSWER_CODES[a["answer"]] for a in self.session.answers], dtype=np.int64)
+
+    def save(self) -> None:
+        try:
+            save_session(self.folder, self.session)
+            self.error = None
+        except ArtifactError as error:
+            self.error = str(error)
+
+
+    def state(self, preference: int) -> None:
+        """Record the participant's own preference (asked before the reveal) and save."""
+        self.session.stated_preference = int(preference)
+        self.session.stated_at = now()
+        self.save()
+
+    def consent(self) -> None:
+        self.session.consented_at = now()
+        self.save()
+
+    def reveal_answer(self, answer: str) -> None:
+        self.session.reveal_answer = answer
+        self.save()
+
+    @property
+    def step(self) -> str:
+        """Where the session stands: ``consent``, ``queries``, ``state`` (its own preference),
+        ``reveal``."""
+        if self.session.consented_at is None and not self.session.answers:
+            return "consent"
+        if not self.done:
+            return "queries"
+        return "state" if self.session.stated_preference is None else "reveal"
+
+
+def open_session(config, settings: dict, folder: Path, **kwargs) -> QuerySession:
+    """A new session, or the saved one the URL names (``?session=<id>``)."""
+    resume = read_session(session_path(folder, settings["session"])) if settings.get("session") else None
+    return QuerySession(config, folder=folder, resume=resume, **kwargs)
+
+
+def model_predictor(config, space, pool, models_folder: Path, name: str):
+    """A trained model's marginals and MAP for :class:`QuerySession`, or None when ``name``
+    was not trained. Any number of queries works for ``set`` and ``compositional`` models."""
+    import torch
+
+    from ..learning.model import pool_tensors
+    from ..learning.training_stage import load_trained
+
+    tensors = pool_tensors(pool.trajectories, config.training.with_state)
+    model = load_trained(config, space, tensors, models_folder, name)
+    if model is None:
+        return None
+
+    def predict(queries: np.ndarray, choices: np.ndarray):
+        with torch.no_grad():
+            logits = model(tensors, torch.as_tensor(queries), torch.as_tensor(choices))
+        marginals = [torch.softmax(z[0], dim=0).numpy() for z in logits]
+        return name, marginals, int(space.index_of(np.array([[m.argmax() for m in marginals]]))[0])
+
+    return predict
