@@ -110,3 +110,52 @@ def test_a_planner_failure_names_the_problem_file_and_is_not_cached(tmp_path, mo
         closed_loop.solve_checked([task], SMOKE, 1, cache, tmp_path / "failed")
     assert (tmp_path / "failed/ep00_expected_00001_problem.pddl").read_text() == task.problem
     assert not list(cache.iterdir())
+
+
+def test_a_timed_out_sample_problem_falls_back_to_the_pool_and_says_so(tmp_path, monkeypatch):
+    class Slow:
+        name = "symk"
+
+        def solve(self, task, k, timeout_s):
+            return PlannerResult(task.label, (), (), error=f"timeout after {timeout_s:g} s; log tail: ''")
+
+    monkeypatch.setitem(closed_loop.PLANNERS, "symk", Slow)
+    space = preference_space(SMOKE)
+    episode = study_episodes(SMOKE)[0]
+    task = expected_cost_task(episode, space, np.full(space.size, 1, dtype=np.int64), SMOKE.planner, "expected_00002")
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    assert closed_loop.solve_checked([task], SMOKE, 1, cache, tmp_path / "failed", timeouts_allowed=True) == [None]
+    with pytest.raises(PlanningError, match="timeout after"):  # where a plan is required, a timeout stays an error
+        closed_loop.solve_checked([task], SMOKE, 1, cache, tmp_path / "failed")
+    import pandas as pd
+
+    from prefstudy.evaluation.regret_report import closed_loop_findings
+
+    agreement = pd.DataFrame([{"problem": "ep00/expected_00002", "posterior": "Bayes-optimal", "beta_eval": "none", "in pool": True,
+                               "SymK objective": np.nan, "pool argmin objective": 3.0, "agree": np.nan, "timed out": True}])
+    rows = pd.DataFrame([{"model": m, "beta_eval": "none", "metric": k, "estimate": 0.0, "low": 0.0, "high": 0.0, "n": 1}
+                         for m in ("true preference", "hard goal only", "random trajectory", "PR (MAP plan)")
+                         for k in ("regret", "normalised regret", "zero regret")])
+    versus = pd.DataFrame({"MAP plan": [0.1], "expected-cost plan": [0.05], "expected ≤ MAP": [True]}, index=["∅"])
+    assert "1 of 1 sampled problems hit `planner.timeout_s`" in closed_loop_findings(rows, agreement, versus)
+
+
+def test_expected_cost_plans_record_the_fallback_for_a_timed_out_problem(smoke_pool, tmp_path, monkeypatch):
+    class Slow:
+        name = "symk"
+
+        def solve(self, task, k, timeout_s):
+            return PlannerResult(task.label, (), (), error=f"timeout after {timeout_s:g} s; log tail: ''")
+
+    _, pool = smoke_pool
+    space = preference_space(SMOKE)
+    book = PlanBook.from_pool(pool, space, SMOKE.planner.cost_scale)
+    validators = closed_loop.episode_validators(pool, space, SMOKE)
+    counts = round_posterior(np.eye(space.size)[:3] * 0.5 + 0.5 / space.size, 100)
+    monkeypatch.setitem(closed_loop.PLANNERS, "symk", Slow)
+    (tmp_path / "cache").mkdir()
+    plans, rows = closed_loop.expected_cost_plans(book, counts, pool, space, SMOKE, validators, tmp_path / "cache",
+                                                  tmp_path / "failed", 2, np.random.default_rng(0))
+    argmin = np.stack([pool_argmin(book, counts, e, SMOKE) for e in range(len(pool.episodes))], axis=1)
+    assert (plans == argmin).all() and rows["timed out"].all() and rows.agree.isna().all() and len(rows) == 2

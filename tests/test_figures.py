@@ -120,3 +120,10 @@ def test_beta_labels_write_none_as_the_empty_set():
 
     frame = beta_labels(pd.DataFrame({"β (users)": ["none", "10"], "TPR none": [0.5, 0.6], "n": [1, 2]}))
     assert list(frame.columns) == ["β (users)", "TPR ∅", "n"] and frame["β (users)"].tolist() == ["∅", "10"]
+
+
+def test_a_pmf_figure_of_no_examples_says_so():
+    from prefstudy.evaluation.figures import pmf_figure
+
+    fig = pmf_figure([np.zeros((0, 3))], ["head"], [("a", "b", "c")], [])
+    assert "one-hot" in fig.axes[0].texts[0].get_text()

@@ -91,8 +91,14 @@ class PlanBook:
         return np.stack([np.ptp(self.costs[pool & (self.episode == e)], axis=0) for e in range(episodes)])
 
 
-def solve_checked(tasks: list[PlanningTask], config: StudyConfig, k: int, cache_dir: Path, failed_dir: Path) -> list[PlannerResult]:
+def solve_checked(tasks: list[PlanningTask], config: StudyConfig, k: int, cache_dir: Path, failed_dir: Path,
+                  timeouts_allowed: bool = False) -> list[PlannerResult | None]:
     """Plan with SymK through the planner cache (failures are never cached).
+
+    Args:
+        timeouts_allowed: a run that hits ``planner.timeout_s`` gives None instead of an error
+            (the caller falls back to the pool's argmin and records it), so that a busy machine
+            changes which problems SymK answered, never whether the stage succeeds.
 
     Raises:
         PlanningError: naming the problem file of each failed task (written to ``failed_dir``).
@@ -107,8 +113,10 @@ def solve_checked(tasks: list[PlanningTask], config: StudyConfig, k: int, cache_
             atomic_write_text(failed_dir / f"{stem}_domain.pddl", task.domain)
             atomic_write_text(failed_dir / f"{stem}_problem.pddl", task.problem)
             names.append(f"{failed_dir / (stem + '_problem.pddl')}: {result.error or 'no plan'}")
-        raise PlanningError(f"{len(failed)} of {len(tasks)} closed-loop planner runs failed: " + "; ".join(names[:3]))
-    return results
+        timed_out = [r for _, r in failed if (r.error or "").startswith("timeout")]
+        if not (timeouts_allowed and len(timed_out) == len(failed)):
+            raise PlanningError(f"{len(failed)} of {len(tasks)} closed-loop planner runs failed: " + "; ".join(names[:3]))
+    return [None if (r.error or not r.plans) else r for r in results]
 
 
 def adopt_plans(book: PlanBook, tasks: list[PlanningTask], results: list[PlannerResult], episodes: tuple,
@@ -209,15 +217,26 @@ def expected_cost_plans(book: PlanBook, counts: np.ndarray, pool: TrajectoryPool
     chosen = sorted(rng.choice(len(pairs), size=min(sample, len(pairs)), replace=False).tolist())
     tasks = [expected_cost_task(pool.episodes[pairs[i][1]], space, unique[pairs[i][0]], config.planner, f"expected_{i:05d}")
              for i in chosen]
-    results = solve_checked(tasks, config, 1, cache_dir, failed_dir) if tasks else []
+    results = solve_checked(tasks, config, 1, cache_dir, failed_dir, timeouts_allowed=True) if tasks else []
+    answered = [(i, t, r) for i, t, r in zip(chosen, tasks, results) if r is not None]
+    plans = dict(zip([i for i, _, _ in answered], adopt_plans(book, [t for _, t, _ in answered], [r for _, _, r in answered],
+                                                               pool.episodes, validators, space)))
     rows = []
-    for i, plan in zip(chosen, adopt_plans(book, tasks, results, pool.episodes, validators, space)):
+    for i in chosen:
         u, e = pairs[i]
+        argmin_cost = float(unique[u] @ book.costs[table[u, e]]) / unique[u].sum()
+        if i not in plans:  # SymK hit planner.timeout_s: the pool's argmin stands, and the row says so
+            rows.append({"problem": f"{pool.episodes[e].name}/expected_{i:05d}", "in pool": True, "SymK objective": np.nan,
+                         "pool argmin objective": float(planner_objective(book, unique[u : u + 1], table[u : u + 1, e], config)[0, 0]),
+                         "agree": np.nan, "SymK expected cost": np.nan, "pool argmin expected cost": argmin_cost,
+                         "timed out": True})
+            continue
+        plan = plans[i]
         symk, argmin = planner_objective(book, unique[u : u + 1], np.array([plan, table[u, e]]), config)[0]
         rows.append({"problem": f"{pool.episodes[e].name}/expected_{i:05d}", "in pool": bool(plan < book.pool_size),
-                     "SymK objective": symk, "pool argmin objective": argmin, "agree": bool(symk == argmin),
+                     "SymK objective": symk, "pool argmin objective": argmin, "agree": float(symk == argmin),
                      "SymK expected cost": float(unique[u] @ book.costs[plan]) / unique[u].sum(),
-                     "pool argmin expected cost": float(unique[u] @ book.costs[table[u, e]]) / unique[u].sum()})
+                     "pool argmin expected cost": argmin_cost, "timed out": False})
         table[u, e] = plan
     return table[inverse.reshape(-1)], pd.DataFrame(rows)
 

@@ -143,6 +143,12 @@ def pmf_figure(heads: list[np.ndarray], head_names: list[str], value_names: list
         heads: N arrays, array n of shape (E, |P^n|).
     """
     examples = len(heads[0])
+    if examples == 0:  # a dataset so small that every target is one-hot: say so instead of failing
+        fig, ax = plt.subplots(figsize=(6, 1.2))
+        ax.axis("off")
+        ax.text(0.5, 0.5, "Every training target is one-hot at this dataset size (no example has |C| > 1).",
+                ha="center", va="center")
+        return fig
     fig, axes = plt.subplots(examples, len(heads), figsize=(3.2 * len(heads), 2.0 * examples), squeeze=False, sharey=True)
     for e in range(examples):
         for n, head in enumerate(heads):

@@ -79,9 +79,13 @@ def closed_loop_findings(rows: pd.DataFrame, agreement: pd.DataFrame, versus: pd
     lines.append(f"- **Planning with the whole posterior** (the exact one): the expected-cost plan's mean regret is at most "
                  f"the MAP plan's at {len(pays)} of {len(versus)} noise levels ("
                  + ", ".join(f"β = {b}: {r['expected-cost plan']:.3f} against {r['MAP plan']:.3f}" for b, r in versus.iterrows()) + ").")
+    timed_out = int(agreement.get("timed out", pd.Series(dtype=bool)).fillna(False).astype(bool).sum())
     better = agreement[agreement["SymK objective"] < agreement["pool argmin objective"]]
-    text = (f"- **SymK against the pool:** on {len(agreement)} sampled expected-cost problems SymK's plan and the pool's "
-            f"best agree on {agreement.agree.mean():.0%}; SymK's is never worse")
+    text = (f"- **SymK against the pool:** on {len(agreement) - timed_out} sampled expected-cost problems SymK's plan and "
+            f"the pool's best agree on {agreement.agree.mean():.0%}; SymK's is never worse")
+    if timed_out:
+        text = (f"- **{timed_out} of {len(agreement)} sampled problems hit `planner.timeout_s`** on this machine: the "
+                "pool's argmin stands in for them (the `timed out` column).\n") + text
     if len(better):
         cases = "; ".join(f"{r['problem']} ({r['posterior']}, β = {BETA_MD.get(str(r['beta_eval']), r['beta_eval'])}): "
                           f"{r['SymK objective']} against {r['pool argmin objective']}" for _, r in better.iterrows())
