@@ -89,6 +89,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_targets.py
 	$(PY) benchmarks/bench_training.py
 	$(PY) benchmarks/bench_active.py
+	$(PY) benchmarks/bench_session.py
 
 # Regenerate environment.lock from requirements.in (needs uv: pip install uv).
 lock:
