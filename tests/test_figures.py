@@ -17,7 +17,7 @@ from prefstudy.planning.domain_files import pddl_excerpt
 from prefstudy.planning.kitchen import CABS, FRIDGE, START
 from tests.conftest import ROOT
 
-SCREENSHOTS = {"notebook06_table1.png", "query_session.png"}  # browser screenshots, not matplotlib figures
+SCREENSHOTS = {"notebook06_table1.png", "query_session.png", "query_session_final.png"}  # browser screenshots, not matplotlib figures
 
 
 def png_dpi(path) -> float:
