@@ -18,7 +18,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import urllib.request
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -27,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 from prefstudy.core.artifacts import data_root  # noqa: E402
 from prefstudy.core.config import load_config  # noqa: E402
 from prefstudy.session.page import write_participant_notebook  # noqa: E402
-from tests.test_browser import CHROMIUM, free_port  # noqa: E402
+from tests.test_browser import CHROMIUM, free_port, wait_until_serving  # noqa: E402
 
 
 def main() -> None:
@@ -46,12 +45,7 @@ def main() -> None:
     server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), str(served), "--no-browser", f"--port={port}", "--Voila.ip=127.0.0.1"],
                               cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={"MPLBACKEND": "agg", **dict(__import__("os").environ)})
     url = f"http://127.0.0.1:{port}/?config={args.config}"
-    for _ in range(120):
-        try:
-            urllib.request.urlopen(f"http://127.0.0.1:{port}/api/status", timeout=1)
-            break
-        except OSError:
-            time.sleep(0.5)
+    wait_until_serving(f"http://127.0.0.1:{port}")
     first_screen, first_query, next_query = [], [], []
     try:
         with sync_playwright() as p:

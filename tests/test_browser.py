@@ -62,6 +62,18 @@ SIZES = {"1600x1000": (1600, 1000), "1366x768": (1366, 768)}
 SCREENSHOTS = ROOT / "runs/screenshots"  # the test's artifacts (not committed; runs/ is ignored)
 
 
+def wait_until_serving(url: str, seconds: float = 60.0) -> bool:
+    """Whether a Jupyter server (JupyterLab, Voilà) at ``url`` answers its status within ``seconds``."""
+    deadline = time.time() + seconds
+    while time.time() < deadline:
+        try:
+            urllib.request.urlopen(f"{url}/api/status", timeout=1)
+            return True
+        except OSError:
+            time.sleep(0.5)
+    return False
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -83,13 +95,7 @@ def lab(tmp_path_factory):
          "--LabApp.news_url=", "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
-    for _ in range(120):
-        try:
-            urllib.request.urlopen(f"{url}/api/status", timeout=1)
-            break
-        except OSError:
-            time.sleep(0.5)
-    else:
+    if not wait_until_serving(url):
         server.kill()
         pytest.fail("JupyterLab did not start")
     with sync_playwright() as p:

@@ -93,14 +93,22 @@ def test_rounded_posteriors_sum_to_the_resolution():
     assert (round_posterior(one_hot, 100) == 100 * one_hot).all()
 
 
-def test_a_planner_failure_names_the_problem_file_and_is_not_cached(tmp_path, monkeypatch):
+def planner_that_fails(error: str):
+    """A stand-in for SymK whose every run fails with ``error`` (``{timeout}`` is filled in)."""
     class Failing:
         name = "symk"
 
         def solve(self, task, k, timeout_s):
-            return PlannerResult(task.label, (), (), error="search failed")
+            return PlannerResult(task.label, (), (), error=error.format(timeout=f"{timeout_s:g}"))
 
-    monkeypatch.setitem(closed_loop.PLANNERS, "symk", Failing)
+    return Failing
+
+
+SLOW = "timeout after {timeout} s; log tail: ''"
+
+
+def test_a_planner_failure_names_the_problem_file_and_is_not_cached(tmp_path, monkeypatch):
+    monkeypatch.setitem(closed_loop.PLANNERS, "symk", planner_that_fails("search failed"))
     space = preference_space(SMOKE)
     episode = study_episodes(SMOKE)[0]
     task = expected_cost_task(episode, space, np.full(space.size, 1, dtype=np.int64), SMOKE.planner, "expected_00001")
@@ -113,13 +121,7 @@ def test_a_planner_failure_names_the_problem_file_and_is_not_cached(tmp_path, mo
 
 
 def test_a_timed_out_sample_problem_falls_back_to_the_pool_and_says_so(tmp_path, monkeypatch):
-    class Slow:
-        name = "symk"
-
-        def solve(self, task, k, timeout_s):
-            return PlannerResult(task.label, (), (), error=f"timeout after {timeout_s:g} s; log tail: ''")
-
-    monkeypatch.setitem(closed_loop.PLANNERS, "symk", Slow)
+    monkeypatch.setitem(closed_loop.PLANNERS, "symk", planner_that_fails(SLOW))
     space = preference_space(SMOKE)
     episode = study_episodes(SMOKE)[0]
     task = expected_cost_task(episode, space, np.full(space.size, 1, dtype=np.int64), SMOKE.planner, "expected_00002")
@@ -142,18 +144,12 @@ def test_a_timed_out_sample_problem_falls_back_to_the_pool_and_says_so(tmp_path,
 
 
 def test_expected_cost_plans_record_the_fallback_for_a_timed_out_problem(smoke_pool, tmp_path, monkeypatch):
-    class Slow:
-        name = "symk"
-
-        def solve(self, task, k, timeout_s):
-            return PlannerResult(task.label, (), (), error=f"timeout after {timeout_s:g} s; log tail: ''")
-
     _, pool = smoke_pool
     space = preference_space(SMOKE)
     book = PlanBook.from_pool(pool, space, SMOKE.planner.cost_scale)
     validators = closed_loop.episode_validators(pool, space, SMOKE)
     counts = round_posterior(np.eye(space.size)[:3] * 0.5 + 0.5 / space.size, 100)
-    monkeypatch.setitem(closed_loop.PLANNERS, "symk", Slow)
+    monkeypatch.setitem(closed_loop.PLANNERS, "symk", planner_that_fails(SLOW))
     (tmp_path / "cache").mkdir()
     plans, rows = closed_loop.expected_cost_plans(book, counts, pool, space, SMOKE, validators, tmp_path / "cache",
                                                   tmp_path / "failed", 2, np.random.default_rng(0))

@@ -28,10 +28,14 @@ def executed_name(spec, variant: str | None) -> str:
     return spec.notebook if variant is None else f"{spec.id}_{variant}.ipynb"
 
 
+def up_to_date(config, spec, runs_dir: Path, variant: str | None) -> bool:
+    """A variant whose artifacts are fresh and whose executed copy finished: a run skips it."""
+    return is_fresh(config, spec.id, variant) and executed_ok(runs_dir / executed_name(spec, variant))
+
+
 def has_work(config, spec, runs_dir: Path, force: bool) -> bool:
     """Whether some variant of the stage will run (so that the data folder will be written)."""
-    return force or not all(is_fresh(config, spec.id, v) and executed_ok(runs_dir / executed_name(spec, v))
-                            for v in variant_names(config, spec))
+    return force or not all(up_to_date(config, spec, runs_dir, v) for v in variant_names(config, spec))
 
 
 def stale_variants(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int) -> list[tuple]:
@@ -41,7 +45,7 @@ def stale_variants(config, spec, config_path: Path, runs_dir: Path, force: bool,
     for variant in variant_names(config, spec):
         label = spec.name if variant is None else f"{spec.name} {variant}"
         output = runs_dir / executed_name(spec, variant)
-        if not force and is_fresh(config, spec.id, variant) and executed_ok(output):
+        if not force and up_to_date(config, spec, runs_dir, variant):
             print(f"[{spec.number}] {label}: up to date, skipped", flush=True)
             continue
         args = [str(NOTEBOOKS / spec.notebook), str(output), str(config_path), str(cell_timeout_s)]
