@@ -141,7 +141,7 @@ def test_a_participant_answers_ten_queries(voila):
         pairs = [tuple(a["pair"]) for a in record["answers"]]
         assert len(set(pairs)) == 10  # never a pair twice, across the resume
         lefts = [a["left"] == a["pair"][0] for a in record["answers"]]
-        assert any(lefts) and not all(lefts)  # both side orders were shown
+        assert sum(lefts) == 5  # A on the left in half of the queries, across the resume
         save = page.get_by_role("button", name="Save my answers")
         assert save.is_disabled() and "[data-preference]" not in page.content()  # nothing revealed before it is asked
         state_my_preference(page, space)

@@ -148,7 +148,8 @@ def test_sides_are_counterbalanced_recorded_and_answers_kept_in_trajectory_terms
                              resume=read_session(session_path(tmp_path, session.session.session_id)))
         assert again.step == "reveal" and again.session.stated_preference == 5 and again.session.stated_at
         assert [again.left_is_a(q) for q in range(1, 11)] == [session.left_is_a(q) for q in range(1, 11)]
-    assert 0.25 < np.mean(sides) < 0.75  # both sides, about equally often
+        assert sum(sides[-10:]) == 5  # A on the left in exactly half of each session's queries
+    assert len({tuple(sides[i:i + 10]) for i in range(0, 60, 10)}) > 1  # in an order that differs between sessions
 
 
 def test_a_session_asking_for_more_queries_than_pairs_is_refused(tmp_path):

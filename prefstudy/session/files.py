@@ -18,8 +18,8 @@ File format (``"format": 1``)::
                   "shown": {"exact_posterior_map": p, "model": "..." | null, "model_map": p | null}}]}
 
 The answers are in trajectory terms: ``pair`` is the test pool's pair (its first trajectory is
-"A"), ``left`` the one shown on the left (the side is drawn per session and query, seeded by the
-session id: counterbalanced, and the same when a session resumes), so an analysis never needs
+"A"), ``left`` the one shown on the left (A is on the left in half of a session's queries, in
+an order seeded by the session id: counterbalanced, and the same when a session resumes), so an analysis never needs
 the side. ``stated_preference`` is asked before the robot shows what it inferred.
 """
 

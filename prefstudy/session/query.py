@@ -103,11 +103,14 @@ class QuerySession:
         return int(a), int(b)
 
     def left_is_a(self, query: int) -> bool:
-        """Whether query ``query`` (1-based) shows A on the left: a coin drawn from the session id
-        and the query's number, so the side is counterbalanced across participants and the same
-        when a session resumes."""
-        digest = hashlib.sha256(f"{self.session.session_id}/{query}".encode()).digest()
-        return digest[0] < 128
+        """Whether query ``query`` (1-based) shows A on the left. Within a session, A is on the left
+        in half of the queries (one more when their number is odd), in an order shuffled by a
+        generator seeded from the session id: counterbalanced within and across participants,
+        and the same when a session resumes."""
+        total = self.session.queries_total
+        seed = int.from_bytes(hashlib.sha256(self.session.session_id.encode()).digest()[:8], "big")
+        order = np.random.default_rng(seed).permutation(np.arange(total) < (total + 1) // 2)
+        return bool(order[query - 1])
 
     def current_sides(self) -> tuple[int, int]:
         """(left, right): the trajectories shown on each side for the current query."""
