@@ -120,12 +120,16 @@ def split_queries(split: int, pairs: np.ndarray, n_sequences: int, config: Study
 
 def calibration_examples(pool_episode_index: np.ndarray, costs: np.ndarray, space: PreferenceSpace, config: StudyConfig,
                        size: int = 10_000) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Noise-free examples of the **train** split for the kappa calibration (never test).
+    """Noise-free examples of the headline split's **train** split for the kappa calibration
+    (never test). Every reading of the split (``dataset.split``) calibrates on these same
+    examples, so that kappa, and with it the noisy users, is the same for every reading: a
+    difference between readings is the split's alone.
 
     Returns:
         ``sequences`` (n_seq, L, 2), ``example_sequence`` (m,) and ``example_preference`` (m,)
         of at most ``size`` examples, a seeded sample of the split's (sequence, preference) grid.
     """
+    config = dataclasses.replace(config, dataset=dataclasses.replace(config.dataset, split=HEADLINE_SPLIT))
     preferences = split_preferences(space, config)["train"]
     pairs = split_pairs(episode_pairs(pool_episode_index), config)["train"]
     sequences = split_queries(0, pairs, sequences_per_split(space, config)["train"], config)
