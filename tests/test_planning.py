@@ -181,3 +181,75 @@ def test_compiled_costs_agree_with_the_feature_code_on_the_whole_space(write_con
             weights = space.weights[p]
             preference = sum(w * features[f] + abs(w) for w, f in zip(weights, space.features))
             assert cost == path + round(units * preference), space.label(p)
+
+
+class _AcceptsEverything:
+    """A validator that accepts every plan: what is left is the project's own checks."""
+
+    def validate(self, plan, label="plan"):
+        pass
+
+
+def _corruptions(plan):
+    """(what, corrupted plan, what the project's own checks say) for one compiled plan: a dropped
+    step (a close_, which the replay alone accepts, where the plan has one), two end-phase steps
+    swapped, and a forgo_ turned collect_ (the recorded cost then made to match it, so that only
+    the bookkeeping check is left to catch it)."""
+    names = [name for name, _ in plan]
+    skill = next((i for i, name in enumerate(names) if name.startswith("close_")), names.index("pick"))
+    end = names.index("end_phase")
+    flipped = next(i for i in range(end + 1, len(plan)) if names[i].startswith("forgo_"))
+    rename = ("collect_" + names[flipped].removeprefix("forgo_"), ())
+    return [
+        ("dropped step", plan[:skill] + plan[skill + 1:], r"recorded cost|step \d+ p(ick|lace)"),
+        ("swap", plan[:end + 1] + (plan[end + 2], plan[end + 1]) + plan[end + 3:], "the end phase has"),
+        ("forgo_ -> collect_", plan[:flipped] + (rename,) + plan[flipped + 1:], "the end phase has collect_"),
+    ]
+
+
+def test_compiled_plans_pass_and_each_corruption_is_rejected(write_config):
+    """Real SymK plans of the default preference space pass the three checks of plan_check;
+    a dropped step, a swap and a forgo_ turned collect_ are each rejected, both by the whole
+    check and by the project's own checks with a validator that accepts everything."""
+    from prefstudy.core.config import load_config
+    from prefstudy.planning.compile import soft_goals
+    from prefstudy.planning.plan_check import check_compiled_plan, compiled_plan_cost
+
+    config = load_config(write_config("seed: 0\nepisodes:\n  count: 1\nplanner:\n  top_k: 1\n", "onepisode"))
+    space = preference_space(config)
+    episode = study_episodes(config)[0]
+    rejected = []
+    for preference in (0, 10, 20):  # plans that forgo operated (0, 20) and open (10) soft goals
+        task = planning_task(episode, space, preference, config.planner)
+        goals = soft_goals(episode, space, preference, config.planner)
+        result = SymKPlanner().solve(task, 1, 120)
+        (plan,), (cost,) = result.plans, result.costs
+        validator = UPValidator(task.domain, task.problem, result.label)
+        check_compiled_plan(task, plan, cost, goals, config.planner, validator, "real plan")
+        assert compiled_plan_cost(plan, goals, config.planner) == cost
+        with pytest.raises(PlanningError, match=f"recorded cost {cost + 1}, the plan costs {cost}"):
+            check_compiled_plan(task, plan, cost + 1, goals, config.planner, validator, "real plan")
+        for what, bad, ours in _corruptions(plan):
+            claimed = cost if what == "dropped step" else compiled_plan_cost(bad, goals, config.planner)
+            with pytest.raises(PlanningError, match="corrupted"):
+                check_compiled_plan(task, bad, claimed, goals, config.planner, validator, f"corrupted ({what})")
+            with pytest.raises(PlanningError, match=ours):
+                check_compiled_plan(task, bad, claimed, goals, config.planner, _AcceptsEverything(), f"corrupted ({what})")
+            rejected.append(what)
+    assert len(rejected) == 9
+
+
+def test_plan_pool_refuses_a_compiled_plan_whose_bookkeeping_is_wrong(tiny_config, tmp_path):
+    """A cached plan that forgoes nothing it should (re-signed, as a planner bug would write it)."""
+    tasks = tasks_for(tiny_config)
+    cache = tmp_path / "cache"
+    plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
+    path = cache / f"{task_hash(tasks[1], tiny_config.planner.top_k, 'symk')}.json"
+    data = json.loads(path.read_text())
+    plan = data["plans"][0]
+    last = plan[-1][0]
+    plan[-1][0] = ("forgo_" + last.removeprefix("collect_")) if last.startswith("collect_") else ("collect_" + last.removeprefix("forgo_"))
+    data["sha256"] = _payload_hash(data)
+    path.write_text(json.dumps(data))
+    with pytest.raises(PlanningError, match="ep00/p00 plan 1"):
+        plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)

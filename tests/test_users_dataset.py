@@ -165,3 +165,19 @@ def test_splits_are_memory_mapped_not_copied(tmp_path):
     np.savez_compressed(tmp_path / "z.npz", a=arrays["a"])
     with pytest.raises(ArtifactError, match="z.npz: not a valid .npz archive .*compressed"):
         load_npz(tmp_path / "z.npz")
+
+
+def test_every_reading_calibrates_kappa_on_the_same_examples(write_config):
+    """kappa is fitted on the headline split's train examples whatever dataset.split says, so
+    the noisy users of two readings differ only by the split."""
+    from prefstudy.data.dataset import calibration_examples
+
+    headline = load_config(write_config("dataset:\n  examples: 3000\n", "h"))
+    pairs = load_config(write_config("dataset:\n  examples: 3000\n  split: pairs\n", "p"))
+    space = preference_space(headline)
+    episode_index = np.repeat(np.arange(3), 12)
+    costs = _toy_costs(len(episode_index), space.size)
+    a = calibration_examples(episode_index, costs, space, headline, 500)
+    b = calibration_examples(episode_index, costs, space, pairs, 500)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert len(set(a[2].tolist())) < space.size  # the headline's train preferences only

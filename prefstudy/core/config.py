@@ -99,6 +99,9 @@ class UsersConfig:
     choice_model: str = field(default="three_outcome", metadata=_range(choices=("three_outcome", "boltzmann_two")))
 
 
+HEADLINE_SPLIT = "pairs_and_preferences"  # the paper's split: neither pairs nor preferences repeat across splits
+
+
 @dataclass(frozen=True)
 class DatasetConfig:
     """The dataset D: about ``examples`` examples (M) of ``queries`` queries (L) each.
@@ -110,7 +113,7 @@ class DatasetConfig:
 
     examples: int = field(default=30_000, metadata=_range(3, 100_000_000))
     queries: int = field(default=10, metadata=_range(1, 30))
-    split: str = field(default="pairs_and_preferences", metadata=_range(choices=("pairs_and_preferences", "pairs")))
+    split: str = field(default=HEADLINE_SPLIT, metadata=_range(choices=(HEADLINE_SPLIT, "pairs")))
     fractions: tuple[float, ...] = (0.6, 0.2, 0.2)
     replicates: int = field(default=1, metadata=_range(1, 100))
 

@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from ..core.artifacts import atomic_save_npz, atomic_write_json, load_npz
-from ..core.config import StudyConfig
+from ..core.config import HEADLINE_SPLIT, StudyConfig
 from ..core.errors import ArtifactError
 from ..planning.preferences import PreferenceSpace
 from .users import ChoiceModel, noise_free_choices, sample_choices

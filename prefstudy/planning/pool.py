@@ -1,12 +1,15 @@
 """The trajectory pool: top-k plans of every episode under the base task and every preference.
 
-Each plan is mapped back to Habitat's vocabulary, de-duplicated per episode, then validated
-twice: replayed by ``prefstudy``'s simulator and checked by unified-planning's validator on
-the episode's classical problem.
+Every compiled plan is first checked against its own compiled problem, its recorded cost and
+the preference semantics (:mod:`prefstudy.planning.plan_check`). Each plan is then mapped back
+to Habitat's vocabulary, de-duplicated per episode, and validated twice: replayed by
+``prefstudy``'s simulator and checked by unified-planning's validator on the episode's
+classical problem.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +24,7 @@ from ..core.errors import PlanningError, PrefstudyError
 from .compile import PlanningTask
 from .features import trajectory_features
 from .kitchen import Episode
+from .plan_check import check_compiled_plans
 from .planner import PLANNERS, PlannerResult, solve_all
 from .preferences import PreferenceSpace
 from .trajectory import (
@@ -44,6 +48,8 @@ class TrajectoryPool:
         episodes: the episodes.
         sources: for each trajectory, the preference ids whose top-k contained it (-1: base task).
         optimal: ``optimal[e][p]`` = id of the first plan found for preference p in episode e.
+        compiled_plans_checked: how many compiled plans :func:`plan_pool` checked (not saved:
+            0 for a pool read back by :func:`load_pool`).
     """
 
     trajectories: tuple[Trajectory, ...]
@@ -51,6 +57,7 @@ class TrajectoryPool:
     episodes: tuple[Episode, ...]
     sources: tuple[tuple[int, ...], ...]
     optimal: tuple[tuple[int, ...], ...]
+    compiled_plans_checked: int = 0
 
     def __len__(self) -> int:
         return len(self.trajectories)
@@ -67,11 +74,13 @@ def plan_pool(
     cache_dir: Path | None = None,
     show_progress: bool = True,
 ) -> TrajectoryPool:
-    """Plan every task (stage 01's compiled problems), map back, de-duplicate and validate.
+    """Plan every task (stage 01's compiled problems), check every compiled plan, map back,
+    de-duplicate and validate.
 
     Raises:
         PlanningError: after every task has run, if any planner run failed (the summary names
-            each task and the planner's output tail); every plan found is already cached.
+            each task and the planner's output tail; every plan found is already cached), or
+            naming the first compiled plan that fails a check.
     """
     planner = PLANNERS[config.planner.name]()
     # disable=None: shown in a terminal, not in a notebook (where it would be stderr noise)
@@ -82,7 +91,8 @@ def plan_pool(
     if failures:
         summary = "; ".join(f"{r.label}: {r.error}" for r in failures[:5])
         raise PlanningError(f"{len(failures)} of {len(results)} planner runs failed ({summary})")
-    return assemble_pool(tasks, results)
+    checked = check_compiled_plans(tasks, results, config, cache_dir)
+    return dataclasses.replace(assemble_pool(tasks, results), compiled_plans_checked=checked)
 
 
 def assemble_pool(tasks: list[PlanningTask], results: list[PlannerResult]) -> TrajectoryPool:
