@@ -181,3 +181,35 @@ def test_every_reading_calibrates_kappa_on_the_same_examples(write_config):
     b = calibration_examples(episode_index, costs, space, pairs, 500)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
     assert len(set(a[2].tolist())) < space.size  # the headline's train preferences only
+
+
+def test_split_examples_assigns_examples_at_random_and_its_overlap_is_measured(tmp_path, write_config):
+    """split: examples (the leaky diagnosis): all preferences and sequences everywhere, the
+    grid's examples cut 60/20/20 at random; the share of test examples whose (queries, answers)
+    occur in train is measured (and is 0 under the disjoint-pair readings)."""
+    from prefstudy.data.dataset import seen_in_train, sequences_per_split, split_table
+
+    space = preference_space(load_config(write_config("seed: 0\n", "s")))
+    episode_index = np.repeat(np.arange(3), 12)
+    costs = _toy_costs(len(episode_index), space.size)
+    shares = {}
+    for split in ("examples", "pairs"):
+        config = load_config(write_config(f"dataset:\n  examples: 3000\n  split: {split}\n", split))
+        build_dataset(tmp_path / split, episode_index, costs, space, config, ChoiceModel(config.users.tau))
+        parts = {name: load_split(tmp_path / split, name) for name in SPLITS}
+        total = sum(len(p) for p in parts.values())
+        assert total == sum(sequences_per_split(space, config).values()) * space.size  # the same grid size as pairs
+        table = split_table(tmp_path / split, config).set_index("split")
+        shares[split] = table["(queries, answers) in train"]
+        if split == "examples":
+            assert [len(parts[n]) for n in SPLITS] == [round(0.6 * total), round(0.8 * total) - round(0.6 * total),
+                                                       total - round(0.8 * total)]
+            grid = np.concatenate([parts[n].example_sequence * space.size + parts[n].example_preference for n in SPLITS])
+            assert len(np.unique(grid)) == total  # each example of the grid in exactly one split
+            assert all(np.array_equal(parts[n].queries, parts["train"].queries) for n in SPLITS)
+            test_sequences = set(parts["test"].example_sequence.tolist())
+            assert len(test_sequences & set(parts["train"].example_sequence.tolist())) > 0.9 * len(test_sequences)
+            assert table.loc["test", "share of examples"] == pytest.approx(0.2, abs=0.01)
+        measured = seen_in_train(parts["train"], parts["test"], None)
+        assert shares[split]["test"] == pytest.approx(measured.mean()) and shares[split]["train"] == 1.0
+    assert shares["pairs"]["test"] == 0.0 and shares["examples"]["test"] > 0  # measured: how large depends on the costs

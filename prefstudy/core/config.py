@@ -107,13 +107,15 @@ class DatasetConfig:
     """The dataset D: about ``examples`` examples (M) of ``queries`` queries (L) each.
 
     ``split``: ``pairs_and_preferences`` (the paper: neither trajectory pairs nor user
-    preferences repeat across train/val/test) or ``pairs`` (every preference in every split).
+    preferences repeat across train/val/test), ``pairs`` (every preference in every split) or
+    ``examples`` (a diagnosis, not the paper's split: the examples of one grid of sequences and
+    preferences assigned to the splits at random, so that sequences, and examples, recur).
     ``replicates``: noisy replicates per (sequence, preference).
     """
 
     examples: int = field(default=30_000, metadata=_range(3, 100_000_000))
     queries: int = field(default=10, metadata=_range(1, 30))
-    split: str = field(default=HEADLINE_SPLIT, metadata=_range(choices=(HEADLINE_SPLIT, "pairs")))
+    split: str = field(default=HEADLINE_SPLIT, metadata=_range(choices=(HEADLINE_SPLIT, "pairs", "examples")))
     fractions: tuple[float, ...] = (0.6, 0.2, 0.2)
     replicates: int = field(default=1, metadata=_range(1, 100))
 

@@ -14,7 +14,10 @@ Per split, one ``.npz`` of compact integer arrays (uncompressed, so they memory-
 * ``choices_none`` (M_s, L) noise-free choices; ``choices_b<beta>`` (M_s, L) noisy ones.
 
 Example m = (sequence s, preference index j, replicate r) sits at
-``m = (s * P_s + j) * replicates + r``.
+``m = (s * P_s + j) * replicates + r``, except under ``split: examples`` (a diagnosis of a
+leaky split): there one grid of all sequences and all preferences is built and its examples
+are assigned to train/val/test at random, so every split holds all the sequences in
+``queries`` and a random subset of the grid's examples, in grid order.
 """
 
 from __future__ import annotations
@@ -73,7 +76,7 @@ def split_preferences(space: PreferenceSpace, config: StudyConfig) -> dict[str, 
     partition, redrawn until every value of every sub-preference occurs in train (a head
     cannot predict a value it never saw).
     """
-    if config.dataset.split == "pairs":
+    if config.dataset.split != HEADLINE_SPLIT:
         return {name: np.arange(space.size, dtype=np.int16) for name in SPLITS}
     rng = _rng(config, 0)
     values = space.value_indices
@@ -177,9 +180,11 @@ def build_dataset(folder: Path, pool_episode_index: np.ndarray, costs: np.ndarra
                   choice: ChoiceModel) -> dict[str, dict]:
     """Build and save all three splits and ``choice_model.json``; returns per-split sizes."""
     preferences = split_preferences(space, config)
-    pairs = split_pairs(episode_pairs(pool_episode_index), config)
     n_seq = sequences_per_split(space, config)
     atomic_write_json(folder / "choice_model.json", dataclasses.asdict(choice))
+    if config.dataset.split == "examples":
+        return _build_examples_split(folder, pool_episode_index, costs, space, config, choice, sum(n_seq.values()))
+    pairs = split_pairs(episode_pairs(pool_episode_index), config)
     sizes = {}
     for s, name in enumerate(SPLITS):
         arrays = build_split(s, pairs[name], preferences[name], n_seq[name], costs, config, choice)
@@ -188,6 +193,36 @@ def build_dataset(folder: Path, pool_episode_index: np.ndarray, costs: np.ndarra
                        "pairs": len(pairs[name]), "examples": len(arrays["example_sequence"])}
         del arrays
     return sizes
+
+
+def _build_examples_split(folder: Path, pool_episode_index: np.ndarray, costs: np.ndarray, space: PreferenceSpace,
+                          config: StudyConfig, choice: ChoiceModel, n_sequences: int) -> dict[str, dict]:
+    """``split: examples``: one grid of ``n_sequences`` sequences over all pairs, answered by
+    every preference, its examples assigned to the splits by a seeded permutation."""
+    pairs = episode_pairs(pool_episode_index)
+    grid = build_split(0, pairs, np.arange(space.size), n_sequences, costs, config, choice)
+    order = _rng(config, 6).permutation(len(grid["example_sequence"]))
+    sizes = {}
+    for name, part in zip(SPLITS, _cut(len(order), config.dataset.fractions)):
+        chosen = np.sort(order[part])
+        arrays = {key: value if key in ("preferences", "queries") else value[chosen] for key, value in grid.items()}
+        atomic_save_npz(folder / f"{name}.npz", **arrays)
+        sizes[name] = {"sequences": int(len(np.unique(arrays["example_sequence"]))), "preferences": space.size,
+                       "pairs": len(pairs), "examples": len(chosen)}
+    return sizes
+
+
+def seen_in_train(train: DatasetSplit, split: DatasetSplit, beta: float | None) -> np.ndarray:
+    """Shape (M_s,): whether each example's (queries, answers at ``beta``) also occur as a
+    training example, the leak a split can have (none under the disjoint-pair splits)."""
+
+    def keys(part: DatasetSplit) -> np.ndarray:
+        rows = np.concatenate([np.asarray(part.example_queries(), dtype=np.int32).reshape(len(part), -1),
+                               np.asarray(part.choices(beta), dtype=np.int32)], axis=1)
+        rows = np.ascontiguousarray(rows)
+        return rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
+
+    return np.isin(keys(split), keys(train))
 
 
 @dataclass(frozen=True)
@@ -248,14 +283,20 @@ def load_choice_model(folder: Path) -> ChoiceModel:
 
 
 def split_table(folder: Path, config: StudyConfig) -> pd.DataFrame:
-    """Per split: sizes, the fraction of noise-free ties, and how often each noisy user's
-    choice differs from the noise-free one."""
+    """Per split: sizes, its share of the examples, the share of its examples whose queries
+    and noise-free answers also occur in train (1 for train itself), the fraction of
+    noise-free ties, and how often each noisy user's choice differs from the noise-free one."""
     rows = []
+    train = load_split(folder, "train")
+    total = sum(len(load_split(folder, name)) for name in SPLITS)
     for name in SPLITS:
         split = load_split(folder, name)
         clean = np.asarray(split.choices(None))
-        row = {"split": name, "sequences": len(split.queries), "preferences": len(split.preferences),
-               "examples": len(split), "ties (noise-free)": float((clean == 2).mean())}
+        row = {"split": name, "sequences": int(len(np.unique(np.asarray(split.example_sequence)))),
+               "preferences": len(split.preferences), "examples": len(split),
+               "share of examples": len(split) / total,
+               "(queries, answers) in train": float(seen_in_train(train, split, None).mean()),
+               "ties (noise-free)": float((clean == 2).mean())}
         for beta in config.users.betas:
             row[f"changed at β={beta:g}"] = float((np.asarray(split.choices(beta)) != clean).mean())
         rows.append(row)

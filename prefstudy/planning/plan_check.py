@@ -88,8 +88,10 @@ def check_compiled_plan(task: PlanningTask, plan: tuple[GroundAction, ...], cost
     if recomputed != cost:
         raise PlanningError(f"{label}: the planner recorded cost {cost}, the plan costs {recomputed}")
     end = [i for i, (name, _) in enumerate(plan) if name == "end_phase"]
-    if len(end) != 1:
-        raise PlanningError(f"{label}: {len(end)} end_phase actions (a compiled plan has one)")
+    if len(end) != bool(goals):  # a preference without soft goals ("no preference" throughout) has no end phase
+        raise PlanningError(f"{label}: {len(end)} end_phase actions (its compiled task has {int(bool(goals))})")
+    if not goals:
+        return
     expected = expected_end_phase(goals, trajectory)
     if tuple(plan[end[0]:]) != expected:
         wrong = next((want, got) for want, got in zip(expected, (*plan[end[0]:], ("(missing)", ()))) if want != got)
