@@ -45,11 +45,13 @@ FORCE:
 # The other split (split: pairs) and the robustness study first: notebook 06 of the default run reads them.
 reproduce: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/split_examples.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/robustness_boltzmann.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml
 
 publish: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/split_examples.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/robustness_boltzmann.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml --publish
 

@@ -270,6 +270,20 @@ def test_a_session_saved_after_06_makes_it_stale(chain):
     assert "refused: " in executed and "someone.json: key 'format'" in executed  # skipped and listed, not fatal
 
 
+def test_a_companion_study_run_after_06_makes_it_stale(chain):
+    """Notebook 06 shows the other readings of the split and the robustness study: their
+    stages 04 and 05 are part of what it read."""
+    import shutil
+
+    config = load_config(SMOKE)
+    assert is_fresh(config, "06_results_table")
+    companion = chain / "data/split_examples/04_targets_and_baselines"
+    shutil.copytree(chain / "data/smoke/04_targets_and_baselines", companion)  # as if the leaky reading had run
+    assert not is_fresh(config, "06_results_table")
+    shutil.rmtree(companion)
+    assert is_fresh(config, "06_results_table")
+
+
 def test_an_edited_config_refuses_a_later_from(chain, tmp_path):
     (tmp_path / "cfg").mkdir()
     edited = tmp_path / "cfg/smoke.yaml"

@@ -35,3 +35,23 @@ def test_agreement_over_the_model_cells_only():
     one = versus_paper(cells[cells.model.isin(["single_none", "PR"])], paper)
     assert agreement(one)["model_cells"] == 8
     assert isinstance(pd.DataFrame([agreement(one)]), pd.DataFrame)
+
+
+def test_claims_are_read_on_the_papers_own_table():
+    """The paper's Table I, read to two decimals, supports 61 of its 63 claims: the noisy
+    distribution at beta_train = 1 is not better than the noise-free one at beta_eval = 1 (0.13
+    vs 0.13) nor at 0.5 (0.10 vs 0.12)."""
+    from prefstudy.evaluation.claims import claims_markdown, evaluate_claims, paper_claims, paper_verdict
+    from prefstudy.evaluation.paper import paper_table1
+
+    assert paper_verdict("~", 0.68, 0.69) == "supports" and paper_verdict("~", 0.6, 0.7) == "does not support"
+    assert paper_verdict(">=", 0.52, 0.53) == "supports" and paper_verdict(">=", 0.50, 0.53) == "does not support"
+    assert paper_verdict(">", 0.13, 0.13) == "does not support" and paper_verdict("<", 0.1, 0.2) == "supports"
+    paper = paper_table1()
+    rows = paper.rename(columns={"paper": "estimate"}).assign(low=lambda f: f.estimate - 0.001, high=lambda f: f.estimate + 0.001)
+    claims = evaluate_claims(rows, paper_claims(), paper)
+    unsupported = claims[claims["paper's own table"] == "does not support"]
+    assert len(claims) == 63 and list(unsupported["paper's numbers"]) == ["0.13 vs 0.13", "0.10 vs 0.12"]
+    assert (unsupported.comparison.str.startswith("noisy_distribution_1 @")).all()
+    text = claims_markdown(claims)
+    assert "does not support 2 of its 63 claims" in text and text.count("⚠ the paper's table does not support it") == 2

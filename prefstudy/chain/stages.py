@@ -40,6 +40,9 @@ class StageSpec:
     # folders under data/<config>/ that the stage reads from outside the chain (their content
     # enters its identity: a session saved after notebook 06 ran makes it stale)
     external: tuple[str, ...] = ()
+    # notebook parameters naming companion configs whose results the stage shows (the other
+    # readings of the split, the robustness study): their 04 and 05 content enters its identity
+    companions: tuple[str, ...] = ()
 
     @property
     def id(self) -> str:
@@ -56,7 +59,8 @@ STAGES: tuple[StageSpec, ...] = (
     StageSpec("03", "simulated_users", ("seed", "users", "dataset"), ("01_pddl_domain", "02_trajectory_pool")),
     StageSpec("04", "targets_and_baselines", ("seed", "users"), ("03_simulated_users",)),
     StageSpec("05", "train_model", ("seed", "users", "training"), ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines"), variants=True),
-    StageSpec("06", "results_table", ("seed",), ("04_targets_and_baselines", "05_train_model"), external=("sessions",)),
+    StageSpec("06", "results_table", ("seed",), ("04_targets_and_baselines", "05_train_model"), external=("sessions",),
+              companions=("ablation_config", "leaky_config", "robustness_config")),
     StageSpec("07", "active_queries", ("seed", "users"), ("02_trajectory_pool", "03_simulated_users", "05_train_model")),
     StageSpec("08", "closed_loop", ("seed", "users", "planner"),
               ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines", "05_train_model")),
@@ -131,6 +135,26 @@ def external_hash(config: StudyConfig, spec: StageSpec) -> dict[str, str]:
     return out
 
 
+COMPANION_STAGES = ("04_targets_and_baselines", "05_train_model")
+
+
+def companion_hashes(spec: StageSpec, parameters: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Per companion parameter of the stage: its config file and the content hashes of that
+    config's stages 04 and 05 (None where not run), so that retraining a companion makes the
+    stage stale."""
+    from ..core.artifacts import PROJECT_ROOT
+    from ..core.config import load_config
+
+    values = {**notebook_parameters(spec), **(parameters or {})}
+    out = {}
+    for key in spec.companions:
+        path = Path(values[key])
+        companion = load_config(path if path.is_absolute() else PROJECT_ROOT / path)
+        out[key] = {"config": companion.name,
+                    **{stage: upstream_hash(companion, STAGE_BY_ID[stage]) for stage in COMPANION_STAGES}}
+    return out
+
+
 def _identity_section(config: StudyConfig, name: str) -> Any:
     section = config.section(name)
     for key in SCHEDULING_KEYS if name == "training" else ():
@@ -182,6 +206,7 @@ def stage_inputs(config: StudyConfig, spec: StageSpec, variant: str | None = Non
         "notebook": notebook_hash(spec),
         "variant": variant,
         **({"external": external_hash(config, spec)} if spec.external else {}),
+        **({"companions": companion_hashes(spec, parameters)} if spec.companions else {}),
     }
 
 

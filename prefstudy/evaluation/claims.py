@@ -6,6 +6,10 @@ Each claim compares two cells of Table I (model, beta_eval, metric) with a relat
   they are disjoint the other way, else inconclusive (the 95% intervals overlap);
 * ``>=`` ("similar or better"): holds unless the left cell is clearly worse;
 * ``~`` ("similar"): holds when the intervals overlap, else does not hold.
+
+Each claim is also checked against the paper's own Table I (:func:`paper_support`): does the
+paper's table, read to its printed two decimals, support its text? Where it does not, our
+verdict is about a claim the paper's numbers do not make either.
 """
 
 from __future__ import annotations
@@ -89,12 +93,51 @@ def verdict(relation: str, left: tuple[float, float, float], right: tuple[float,
     raise ValueError(f"unknown relation {relation!r}")
 
 
-def evaluate_claims(rows: pd.DataFrame, claims: list[Claim]) -> pd.DataFrame:
-    """Our numbers for each claim, and whether it holds. Claims whose cells we lack are
-    reported as ``not evaluated``."""
-    index = rows.set_index(["model", "beta_eval", "metric"])
+PAPER_TOLERANCE = 0.02  # two units of the paper's last printed digit: "similar" within it, "better" beyond it
+
+
+def paper_verdict(relation: str, left: float, right: float, tolerance: float = PAPER_TOLERANCE) -> str:
+    """``supports`` or ``does not support``: a claim read on the paper's point values (no
+    intervals): ``>``/``<`` need the stated order, ``>=`` the left no more than ``tolerance``
+    worse, ``~`` the two within ``tolerance``."""
+    if relation == ">":
+        ok = left > right
+    elif relation == "<":
+        ok = left < right
+    elif relation == ">=":
+        ok = left >= right - tolerance
+    elif relation == "~":
+        ok = abs(left - right) <= tolerance
+    else:
+        raise ValueError(f"unknown relation {relation!r}")
+    return "supports" if ok else "does not support"
+
+
+def paper_support(claims: list[Claim], paper: pd.DataFrame) -> list[tuple[str, str]]:
+    """For each claim, the paper's two numbers and whether its own table supports the claim.
+
+    Args:
+        paper: :func:`prefstudy.evaluation.paper.paper_table1` (metric, beta_eval, model, paper).
+    """
+    values = paper.set_index(["model", "beta_eval", "metric"]).paper
     out = []
     for claim in claims:
+        left, right = (values.get((c.model, c.beta_eval, c.metric)) for c in (claim.left, claim.right))
+        if left is None or right is None:
+            out.append(("", "—"))
+        else:
+            out.append((f"{left:.2f} vs {right:.2f}", paper_verdict(claim.relation, float(left), float(right))))
+    return out
+
+
+def evaluate_claims(rows: pd.DataFrame, claims: list[Claim], paper: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Our numbers for each claim, and whether it holds. Claims whose cells we lack are
+    reported as ``not evaluated``. With ``paper`` (its Table I), also the paper's numbers and
+    whether its own table supports the claim (:func:`paper_support`)."""
+    index = rows.set_index(["model", "beta_eval", "metric"])
+    support = paper_support(claims, paper) if paper is not None else [None] * len(claims)
+    out = []
+    for claim, backed in zip(claims, support):
         cells = []
         for cell in (claim.left, claim.right):
             key = (cell.model, cell.beta_eval, cell.metric)
@@ -102,7 +145,8 @@ def evaluate_claims(rows: pd.DataFrame, claims: list[Claim]) -> pd.DataFrame:
         result = verdict(claim.relation, cells[0], cells[1]) if all(cells) else "not evaluated"
         numbers = " vs ".join(f"{c[0]:.3f} [{c[1]:.3f}, {c[2]:.3f}]" for c in cells) if all(cells) else ""
         out.append({"RQ": claim.rq, "claim": claim.statement, "comparison": f"{claim.left} {claim.relation} {claim.right}",
-                    "our numbers": numbers, "verdict": result})
+                    "our numbers": numbers, "verdict": result,
+                    **({"paper's numbers": backed[0], "paper's own table": backed[1]} if backed is not None else {})})
     return pd.DataFrame(out)
 
 
@@ -114,8 +158,19 @@ def claims_markdown(claims: pd.DataFrame) -> str:
     counts = claims.groupby("RQ").verdict.value_counts().unstack(fill_value=0).reindex(columns=verdicts, fill_value=0)
     lines = ["| RQ | " + " | ".join(verdicts) + " |", "|---|" + "---|" * len(verdicts)]
     lines += [f"| {rq} | " + " | ".join(str(int(row[v])) for v in verdicts) + " |" for rq, row in counts.iterrows()]
+    with_paper = "paper's own table" in claims
+    if with_paper:
+        unsupported = claims[claims["paper's own table"] == "does not support"]
+        lines += ["", f"**The paper's own table does not support {len(unsupported)} of its {len(claims)} claims** "
+                  f"(read to its two decimals; \"similar\" within {PAPER_TOLERANCE}, \"similar or better\" no more "
+                  f"than {PAPER_TOLERANCE} worse): those rows are marked ⚠."]
     for rq, part in claims.groupby("RQ", sort=True):
-        lines += ["", f"**{rq}**", "", "| claim | cells compared | our numbers | verdict |", "|---|---|---|---|"]
+        head = "| claim | cells compared | our numbers | verdict |" + (" paper's numbers |" if with_paper else "")
+        lines += ["", f"**{rq}**", "", head, "|---|---|---|---|" + ("---|" if with_paper else "")]
         for c in part.to_dict("records"):
-            lines.append(f"| {c['claim']} | {c['comparison']} | {c['our numbers'] or '—'} | **{c['verdict']}** |")
+            row = f"| {c['claim']} | {c['comparison']} | {c['our numbers'] or '—'} | **{c['verdict']}** |"
+            if with_paper:
+                mark = " ⚠ the paper's table does not support it" if c["paper's own table"] == "does not support" else ""
+                row += " " + (c["paper's numbers"] or "—") + mark + " |"
+            lines.append(row)
     return "\n".join(lines) + "\n"

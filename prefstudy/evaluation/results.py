@@ -243,3 +243,31 @@ def companion_problem(study: StudyConfig, other: StudyConfig, other_path: str, r
         return (f"{role} ({other_path}) has M = {other.dataset.examples:,} examples and this study "
                 f"M = {study.dataset.examples:,}: not compared")
     return None
+
+
+def readings_table(studies: dict[str, StudyConfig]) -> pd.DataFrame:
+    """What differs between the readings of the split, from their stage-03 data: kappa (the
+    same for every reading: fitted on the headline split's examples), each split's share of
+    the examples, and the share of test examples whose queries and answers (noise-free, and
+    at beta = 10 where the study has it) also occur in train: the leak a split allows.
+
+    Args:
+        studies: {reading (split) name: its study}, each with stage 03 run.
+
+    Returns:
+        One row per reading.
+    """
+    from ..data.dataset import SPLITS, load_choice_model, load_split, seen_in_train
+
+    rows = []
+    for name, config in studies.items():
+        folder = stage_dir(config.name, "03_simulated_users")
+        parts = {split: load_split(folder, split) for split in SPLITS}
+        total = sum(len(p) for p in parts.values())
+        row = {"reading": name, "config": config.name, "κ": round(load_choice_model(folder).kappa, 3),
+               "examples": total, "train / val / test": " / ".join(f"{len(parts[s]) / total:.0%}" for s in SPLITS)}
+        for beta in (None, *(b for b in config.users.betas if b == 10)):
+            label = "∅" if beta is None else f"{beta:g}"
+            row[f"test examples seen in train, β = {label}"] = round(float(seen_in_train(parts["train"], parts["test"], beta).mean()), 3)
+        rows.append(row)
+    return pd.DataFrame(rows).set_index("reading")
