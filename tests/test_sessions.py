@@ -185,3 +185,28 @@ def test_sessions_export_to_one_csv_row_per_answer(isolated, tiny_config, capsys
     assert rows.session.unique().tolist() == [kept.session_id] and len(rows) == len(answers)
     assert rows.loc[0, ["A", "B", "left", "answer"]].tolist() == [0, 1, 1, "A"]
     assert "the session belongs to another study" in capsys.readouterr().err
+
+
+def test_the_model_shown_to_the_experimenter_loads_in_the_background(tmp_path):
+    """The page's first screen does not wait for torch: the predictor loads in a thread, a call
+    waits for it, and a failed load is raised in the caller's thread."""
+    import threading
+
+    from prefstudy.session.query import BackgroundModel, model_predictor
+
+    release = threading.Event()
+
+    def load():
+        release.wait(5)
+        return lambda queries, choices: ("m", [queries.sum()], int(choices.sum()))
+
+    predictor = BackgroundModel(load)  # returns at once, the load still waiting
+    release.set()
+    assert predictor(np.ones((1, 2, 2)), np.array([[1, 2]])) == ("m", [4.0], 3)
+
+    def broken():
+        raise ValueError("no such model")
+
+    with pytest.raises(ValueError, match="no such model"):
+        BackgroundModel(broken)(np.zeros((1, 1, 2)), np.zeros((1, 1)))
+    assert model_predictor(None, None, None, tmp_path, "compositional_distribution_10") is None  # not trained: none shown

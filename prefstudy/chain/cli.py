@@ -44,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
                           help="export: every complete, valid session to one CSV; page: the notebook Voila serves")
     sessions.add_argument("--config", type=Path, help="the study (export)")
     sessions.add_argument("--out", type=Path, help="the file to write (export: default data/<config>/sessions.csv)")
+    sub.add_parser("scaling", help="collect the scaling study (configs/scaling_*.yaml) into figures/scaling/")
     args = parser.parse_args(argv)
     try:
         if args.command == "sessions" and args.action == "export":
@@ -57,6 +58,16 @@ def main(argv: list[str] | None = None) -> int:
 
             out = args.out or RUNS_ROOT / "session" / "09_query_session.ipynb"
             print(f"wrote {write_participant_notebook(PROJECT_ROOT / 'notebooks/09_query_session.ipynb', out)}")
+        elif args.command == "scaling":
+            from ..evaluation.scaling import SCALING_CONFIGS, SCALING_CSV, write_scaling
+
+            table, kept = write_scaling(sorted(PROJECT_ROOT.glob(SCALING_CONFIGS)))
+            if table.empty:
+                raise PrefstudyError(f"no scaling run has data here and {SCALING_CSV} is missing: train one with "
+                                     "python -m prefstudy sweep --config configs/scaling_m30k_default_p60.yaml --to 05")
+            where = SCALING_CSV.relative_to(PROJECT_ROOT)
+            print(f"wrote {where} and its figure: {len(table) - len(kept)} rows from the data here, "
+                  f"{len(kept)} from the committed CSV (their data are absent here{': ' + ', '.join(kept) if kept else ''})")
         elif args.command == "execute":
             die_with_parent(int(os.environ.get(RUNNER_ENV, "0")) or None)  # the runner's pid
             os.environ[PARENT_ENV] = str(os.getpid())  # the kernel dies with this process in turn

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import threading
+from collections.abc import Callable
 from pathlib import Path
 from urllib.parse import parse_qs
 
@@ -205,23 +207,52 @@ def open_session(config, settings: dict, folder: Path, **kwargs) -> QuerySession
     return QuerySession(config, folder=folder, resume=resume, **kwargs)
 
 
-def model_predictor(config, space, pool, models_folder: Path, name: str):
-    """A trained model's marginals and MAP for :class:`QuerySession`, or None when ``name``
-    was not trained. Any number of queries works for ``set`` and ``compositional`` models."""
-    import torch
+class BackgroundModel:
+    """A predictor loaded in a background thread: the page shows its first screen without
+    waiting for torch and the model (about 3 s here), which are ready by the first answer;
+    a call waits for the load if it is not done, and re-raises its error."""
 
-    from ..learning.model import pool_tensors
-    from ..learning.training_stage import load_trained
+    def __init__(self, load: Callable[[], Callable]) -> None:
+        self._predict: Callable | None = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._load, args=(load,), daemon=True, name="model-load")
+        self._thread.start()
 
-    tensors = pool_tensors(pool.trajectories, config.training.with_state)
-    model = load_trained(config, space, tensors, models_folder, name)
-    if model is None:
+    def _load(self, load: Callable[[], Callable]) -> None:
+        try:
+            self._predict = load()
+        except BaseException as error:  # noqa: BLE001 - kept for the caller's thread
+            self._error = error
+
+    def __call__(self, queries: np.ndarray, choices: np.ndarray):
+        self._thread.join()
+        if self._error is not None:
+            raise self._error
+        return self._predict(queries, choices)
+
+
+def model_predictor(config, space, pool, models_folder: Path, name: str) -> BackgroundModel | None:
+    """A trained model's marginals and MAP for :class:`QuerySession` (loaded in the background,
+    see :class:`BackgroundModel`), or None when ``name`` was not trained. Any number of
+    queries works for ``set`` and ``compositional`` models."""
+    if not (Path(models_folder) / name / "best_model.pt").is_file():
         return None
 
-    def predict(queries: np.ndarray, choices: np.ndarray):
-        with torch.no_grad():
-            logits = model(tensors, torch.as_tensor(queries), torch.as_tensor(choices))
-        marginals = [torch.softmax(z[0], dim=0).numpy() for z in logits]
-        return name, marginals, int(space.index_of(np.array([[m.argmax() for m in marginals]]))[0])
+    def load() -> Callable:
+        import torch
 
-    return predict
+        from ..learning.model import pool_tensors
+        from ..learning.training_stage import load_trained
+
+        tensors = pool_tensors(pool.trajectories, config.training.with_state)
+        model = load_trained(config, space, tensors, models_folder, name)
+
+        def predict(queries: np.ndarray, choices: np.ndarray):
+            with torch.no_grad():
+                logits = model(tensors, torch.as_tensor(queries), torch.as_tensor(choices))
+            marginals = [torch.softmax(z[0], dim=0).numpy() for z in logits]
+            return name, marginals, int(space.index_of(np.array([[m.argmax() for m in marginals]]))[0])
+
+        return predict
+
+    return BackgroundModel(load)

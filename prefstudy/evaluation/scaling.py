@@ -1,0 +1,151 @@
+"""The scaling study of the paper's architecture (issue 23): model size, patience and data.
+
+Each ``configs/scaling_*.yaml`` is one point of the study (a dataset size M, the default or
+the paper's layer sizes, a patience), trained through the sweep up to notebook 05.
+:func:`collect_scaling` reads what those runs left (test TPR and AOR, the kept and the last
+epoch, the distinct training sequences) and measures the train TPR of each kept model on a
+seeded sample of its training examples; :func:`write_scaling` keeps the rows of points whose
+data are absent from the committed CSV, and says which. Outside ``make reproduce``'s training.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from ..core.artifacts import PROJECT_ROOT, atomic_write_text, read_manifest, stage_dir
+from ..core.config import StudyConfig, load_config
+
+SCALING_CONFIGS = "configs/scaling_*.yaml"
+SCALING_CSV = PROJECT_ROOT / "figures" / "scaling" / "scaling.csv"
+TRAIN_SAMPLE = 20_000  # training examples scored per model for its train TPR
+KEY = ["config", "model"]
+
+
+def setting(config: StudyConfig) -> dict:
+    """What a scaling config varies, from its content (not its name)."""
+    t = config.training
+    size = "paper" if (t.embedding, t.hidden, t.choice_embedding, t.mlp) == (64, 128, 16, 512) else "default"
+    return {"split": config.dataset.split, "M": config.dataset.examples, "sizes": size, "patience": t.patience,
+            "max_epochs": t.max_epochs}
+
+
+def train_tpr(config: StudyConfig, model_name: str, beta: float | None, seed: int = 0) -> float:
+    """TPR of the kept model ``model_name`` on a seeded sample of at most :data:`TRAIN_SAMPLE`
+    training examples, users at ``beta``."""
+    import torch
+
+    from ..data.dataset import load_split
+    from ..learning.model import pool_tensors
+    from ..learning.train import predict
+    from ..learning.training_stage import load_trained
+    from ..planning.pool import load_pool
+    from ..planning.preferences import preference_space
+
+    torch.set_num_threads(1)
+    space = preference_space(config)
+    pool = load_pool(stage_dir(config.name, "02_trajectory_pool") / "trajectory_pool.json")
+    tensors = pool_tensors(pool.trajectories, config.training.with_state)
+    model = load_trained(config, space, tensors, stage_dir(config.name, "05_train_model"), model_name)
+    train = load_split(stage_dir(config.name, "03_simulated_users"), "train")
+    rows = np.sort(np.random.default_rng(seed).permutation(len(train))[:TRAIN_SAMPLE])
+    queries = np.asarray(train.example_queries()[rows])
+    values = predict(model, tensors, queries, np.asarray(train.choices(beta))[rows], "cpu")
+    return float((space.index_of(values) == np.asarray(train.example_preference)[rows]).mean())
+
+
+def collect_scaling(paths: list[Path]) -> tuple[pd.DataFrame, list[str]]:
+    """One row per (scaling config, model) whose training finished, and the configs (or
+    models) without data.
+
+    Returns:
+        (rows: config, model, split, M, sizes, patience, max_epochs, train sequences, kept
+        epoch, last epoch, TPR/AOR test at beta_eval none and 10, train TPR none and 10,
+        code; the names without data).
+    """
+    from ..data.dataset import load_split
+
+    rows, absent = [], []
+    for path in paths:
+        config = load_config(path)
+        data = read_manifest(config.name, "03_simulated_users")
+        if data is None:
+            absent.append(config.name)
+            continue
+        sequences = len(load_split(stage_dir(config.name, "03_simulated_users"), "train").queries)
+        for model in config.training.models:
+            manifest = read_manifest(config.name, f"05_train_model/{model}")
+            folder = stage_dir(config.name, "05_train_model") / model
+            if manifest is None:
+                absent.append(f"{config.name}/{model}")
+                continue
+            evaluation = pd.read_csv(folder / "evaluation.csv", dtype={"beta_eval": str}).set_index(["metric", "beta_eval"]).estimate
+            selection = pd.read_csv(folder / "selection.csv")
+            grid = pd.read_csv(folder / "grid.csv")
+            row = {"config": config.name, "model": model, **setting(config), "train sequences": sequences,
+                   "kept epoch": float(selection[selection.selected].epoch.iloc[0]), "last epoch": float(grid.epochs.max())}
+            for metric in ("TPR", "AOR"):
+                for beta in ("none", "10"):
+                    row[f"test {metric} {beta}"] = float(evaluation.get((metric, beta), np.nan))
+            for beta, label in ((None, "none"), (10.0, "10")):
+                row[f"train TPR {label}"] = train_tpr(config, model, beta)
+            row["code"] = manifest["inputs"]["code"][:12]
+            rows.append(row)
+    return pd.DataFrame(rows), absent
+
+
+def write_scaling(paths: list[Path], out: Path = SCALING_CSV) -> tuple[pd.DataFrame, list[str]]:
+    """Collect, keep the committed rows of the points without data, write the CSV and the
+    figure; returns the table and a line per point taken from the committed CSV."""
+    fresh, absent = collect_scaling(paths)
+    kept: list[str] = []
+    if out.is_file() and absent:
+        old = pd.read_csv(out)
+        pattern = "|".join(re.escape(a) for a in absent)
+        reuse = old[(old.config + "/" + old.model).str.fullmatch(f"({pattern})(/.*)?")]
+        if len(reuse):
+            kept = sorted(set(reuse.config + "/" + reuse.model))
+            fresh = pd.concat([fresh, reuse], ignore_index=True)
+    if fresh.empty:
+        return fresh, kept
+    table = fresh.sort_values(["split", "sizes", "patience", "model", "M"]).reset_index(drop=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out, table.to_csv(index=False, float_format="%.4f"))
+    from .figures import save_figure
+
+    save_figure(scaling_figure(table), out.with_suffix(".png"))
+    plt.close("all")
+    return table, kept
+
+
+def scaling_figure(table: pd.DataFrame) -> Figure:
+    """Test TPR (solid) and train TPR (dotted) at beta = none against the distinct training
+    sequences, one panel per model, one colour per (sizes, patience, split)."""
+    models = list(dict.fromkeys(table.model))
+    fig, axes = plt.subplots(1, len(models), figsize=(4.2 * len(models), 4.0), squeeze=False, sharey=True)
+    settings = list(dict.fromkeys(zip(table.sizes, table.patience, table.split)))
+    colours = dict(zip(settings, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 3))
+    for ax, model in zip(axes[0], models):
+        part = table[table.model == model]
+        for key, group in part.groupby(["sizes", "patience", "split"], sort=False):
+            group = group.sort_values("train sequences")
+            label = f"{key[0]} sizes, patience {key[1]}" + ("" if key[2] == "pairs" else " (headline split)")
+            marker = "o" if key[2] == "pairs" else "D"
+            ax.plot(group["train sequences"], group["test TPR none"], marker=marker, color=colours[key], label=label)
+            ax.plot(group["train sequences"], group["train TPR none"], marker=marker, ls=":", color=colours[key], alpha=0.7)
+        ax.set_xscale("log", base=2)
+        ax.set_title(model)
+        ax.set_xlabel("distinct training sequences")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("TPR at β = ∅ (solid: test, dotted: train)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), bbox_to_anchor=(0.5, 0.0))
+    fig.tight_layout(rect=(0, 0.06 + 0.04 * (len(labels) > 4), 1, 1))
+    return fig
+
