@@ -42,18 +42,25 @@ endif
 
 FORCE:
 
-# The other split (split: pairs) and the robustness study first: notebook 06 of the default run reads them.
+# The other readings of the split, the seed studies and the robustness study first: notebook 06 of the
+# default run reads them. Then the scaling study's CSV and figure (from its data, or its committed CSV).
 reproduce: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/split_examples.yaml --to 05
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/seeds_s1.yaml --to 05
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/seeds_s2.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/robustness_boltzmann.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml
+	MPLBACKEND=agg $(PY) -m prefstudy scaling
 
 publish: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/split_examples.yaml --to 05
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/seeds_s1.yaml --to 05
+	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/seeds_s2.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/robustness_boltzmann.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml --publish
+	MPLBACKEND=agg $(PY) -m prefstudy scaling
 
 # A query session for a person (notebook 09 served by Voila): reads the default run's artifacts.
 SESSION_PORT ?= 8866

@@ -55,3 +55,26 @@ def test_claims_are_read_on_the_papers_own_table():
     assert (unsupported.comparison.str.startswith("noisy_distribution_1 @")).all()
     text = claims_markdown(claims)
     assert "does not support 2 of its 63 claims" in text and text.count("⚠ the paper's table does not support it") == 2
+
+
+def test_seed_cells_and_claims_across_seeds():
+    """A cell's range over seeds; a claim whose verdict differs between seeds is inconclusive."""
+    import pandas as pd
+
+    from prefstudy.evaluation.claims import Cell, Claim
+    from prefstudy.evaluation.seeds import claims_across_seeds, seed_cells, seed_summary, seed_view
+
+    def rows(single, distribution):
+        return pd.DataFrame([{"model": m, "beta_eval": "none", "metric": "TPR", "estimate": v, "low": v - 0.01, "high": v + 0.01}
+                             for m, v in (("single_none", single), ("distribution_none", distribution))])
+
+    by_seed = {0: rows(0.20, 0.30), 1: rows(0.24, 0.10), 2: rows(0.22, 0.32)}
+    cells = seed_cells(by_seed)
+    assert cells.loc[("single_none", "none"), "range"] == pytest.approx(0.04)
+    assert cells.loc[("distribution_none", "none"), "mean"] == pytest.approx(0.24)
+    assert seed_view(cells).loc["single_none", "β_eval = ∅"] == "0.220 (0.200–0.240)"
+    claim = Claim("RQ3", "t", Cell("distribution_none", "none"), ">", Cell("single_none", "none"))
+    table = claims_across_seeds(by_seed, [claim])
+    assert list(table.iloc[0][["seed 0", "seed 1", "seed 2"]]) == ["holds", "does not hold", "holds"]
+    assert table.iloc[0]["across seeds"] == "inconclusive"
+    assert seed_summary(table)["claims whose verdict differs between seeds"] == 1

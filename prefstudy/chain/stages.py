@@ -60,7 +60,7 @@ STAGES: tuple[StageSpec, ...] = (
     StageSpec("04", "targets_and_baselines", ("seed", "users"), ("03_simulated_users",)),
     StageSpec("05", "train_model", ("seed", "users", "training"), ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines"), variants=True),
     StageSpec("06", "results_table", ("seed",), ("04_targets_and_baselines", "05_train_model"), external=("sessions",),
-              companions=("ablation_config", "leaky_config", "robustness_config")),
+              companions=("ablation_config", "leaky_config", "robustness_config", "seed_configs")),
     StageSpec("07", "active_queries", ("seed", "users"), ("02_trajectory_pool", "03_simulated_users", "05_train_model")),
     StageSpec("08", "closed_loop", ("seed", "users", "planner"),
               ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines", "05_train_model")),
@@ -139,19 +139,21 @@ COMPANION_STAGES = ("04_targets_and_baselines", "05_train_model")
 
 
 def companion_hashes(spec: StageSpec, parameters: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Per companion parameter of the stage: its config file and the content hashes of that
-    config's stages 04 and 05 (None where not run), so that retraining a companion makes the
-    stage stale."""
+    """Per companion parameter of the stage (a config file, or a list of them): each config's
+    name and the content hashes of its stages 04 and 05 (None where not run), so that
+    retraining a companion makes the stage stale."""
     from ..core.artifacts import PROJECT_ROOT
     from ..core.config import load_config
 
     values = {**notebook_parameters(spec), **(parameters or {})}
     out = {}
     for key in spec.companions:
-        path = Path(values[key])
-        companion = load_config(path if path.is_absolute() else PROJECT_ROOT / path)
-        out[key] = {"config": companion.name,
-                    **{stage: upstream_hash(companion, STAGE_BY_ID[stage]) for stage in COMPANION_STAGES}}
+        out[key] = []
+        for value in values[key] if isinstance(values[key], (list, tuple)) else [values[key]]:
+            path = Path(value)
+            companion = load_config(path if path.is_absolute() else PROJECT_ROOT / path)
+            out[key].append({"config": companion.name,
+                             **{stage: upstream_hash(companion, STAGE_BY_ID[stage]) for stage in COMPANION_STAGES}})
     return out
 
 

@@ -150,7 +150,9 @@ class TrainingConfig:
     a better validation score, one evaluation every ``eval_every`` of an epoch on a random
     ``val_sample`` of the validation split; ``selection`` is that score and picks the grid
     point: ``loss`` (the paper's) or ``tpr`` (validation TPR with users at the model's
-    beta_train). ``parallel`` models train at once, each on
+    beta_train). ``seed``: the training runs' seed (initialisation, batch order, validation
+    samples) where it should differ from the study's ``seed`` (a seed study: the same data,
+    trained again); null takes the study's. ``parallel`` models train at once, each on
     ``threads`` CPU threads (or on ``device: cuda``).
     """
 
@@ -172,6 +174,7 @@ class TrainingConfig:
     patience: int = field(default=60, metadata=_range(1))
     eval_every: float = field(default=0.05, metadata=_range(0, 1, lo_open=True))
     val_sample: float = field(default=0.05, metadata=_range(0, 1, lo_open=True))
+    seed: int | None = field(default=None, metadata=_range(0))
     threads: int = field(default=1, metadata=_range(1, 64))
     parallel: int = field(default=2, metadata=_range(1, 64))
     device: str = field(default="cpu", metadata=_range(choices=("cpu", "cuda")))
