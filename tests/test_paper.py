@@ -78,3 +78,24 @@ def test_seed_cells_and_claims_across_seeds():
     assert list(table.iloc[0][["seed 0", "seed 1", "seed 2"]]) == ["holds", "does not hold", "holds"]
     assert table.iloc[0]["across seeds"] == "inconclusive"
     assert seed_summary(table)["claims whose verdict differs between seeds"] == 1
+
+
+def test_the_scaling_study_is_rendered_from_its_committed_csv_where_data_are_absent(isolated, write_config):
+    import pandas as pd
+
+    from prefstudy.evaluation.scaling import scaling_figure, write_scaling
+
+    path = write_config("dataset:\n  examples: 60000\n  split: pairs\ntraining:\n  models: [distribution_none]\n", "scaling_x")
+    out = isolated / "scaling" / "scaling.csv"
+    out.parent.mkdir()
+    committed = pd.DataFrame([{"config": name, "model": "distribution_none", "split": "pairs", "M": m, "sizes": "default",
+                               "patience": 60, "max_epochs": 6.0, "learning_rate": 0.01, "train sequences": m // 27,
+                               "kept epoch": 4.0, "last epoch": 6.0, "test TPR none": 0.2, "test TPR 10": 0.15,
+                               "test AOR none": 0.22, "test AOR 10": 0.17, "train TPR none": 0.21, "train TPR 10": 0.16,
+                               "code": "0123456789ab"} for name, m in (("scaling_x", 60000), ("scaling_gone", 30000))])
+    committed.to_csv(out, index=False)
+    table, kept = write_scaling([path], out)
+    assert kept == ["scaling_x/distribution_none"]  # no data here: its committed row is kept, and named
+    assert list(table.config) == ["scaling_x"]  # a committed row of a config no longer in the study is dropped
+    assert out.with_suffix(".png").is_file() and out.with_suffix(".pdf").is_file()
+    assert len(scaling_figure(committed).axes) == 1

@@ -32,7 +32,7 @@ def setting(config: StudyConfig) -> dict:
     t = config.training
     size = "paper" if (t.embedding, t.hidden, t.choice_embedding, t.mlp) == (64, 128, 16, 512) else "default"
     return {"split": config.dataset.split, "M": config.dataset.examples, "sizes": size, "patience": t.patience,
-            "max_epochs": t.max_epochs}
+            "max_epochs": t.max_epochs, "learning_rate": t.learning_rates[0]}
 
 
 def train_tpr(config: StudyConfig, model_name: str, beta: float | None, seed: int = 0) -> float:
@@ -113,7 +113,7 @@ def write_scaling(paths: list[Path], out: Path = SCALING_CSV) -> tuple[pd.DataFr
             fresh = pd.concat([fresh, reuse], ignore_index=True)
     if fresh.empty:
         return fresh, kept
-    table = fresh.sort_values(["split", "sizes", "patience", "model", "M"]).reset_index(drop=True)
+    table = fresh.sort_values(["split", "sizes", "patience", "learning_rate", "model", "M"]).reset_index(drop=True)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out, table.to_csv(index=False, float_format="%.4f"))
     from .figures import save_figure
@@ -125,17 +125,18 @@ def write_scaling(paths: list[Path], out: Path = SCALING_CSV) -> tuple[pd.DataFr
 
 def scaling_figure(table: pd.DataFrame) -> Figure:
     """Test TPR (solid) and train TPR (dotted) at beta = none against the distinct training
-    sequences, one panel per model, one colour per (sizes, patience, split)."""
+    sequences, one panel per model, one colour per (sizes, patience, learning rate, split)."""
     models = list(dict.fromkeys(table.model))
     fig, axes = plt.subplots(1, len(models), figsize=(4.2 * len(models), 4.0), squeeze=False, sharey=True)
-    settings = list(dict.fromkeys(zip(table.sizes, table.patience, table.split)))
+    columns = ["sizes", "patience", "learning_rate", "split"]
+    settings = list(dict.fromkeys(table[columns].itertuples(index=False, name=None)))
     colours = dict(zip(settings, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 3))
     for ax, model in zip(axes[0], models):
         part = table[table.model == model]
-        for key, group in part.groupby(["sizes", "patience", "split"], sort=False):
+        for key, group in part.groupby(columns, sort=False):
             group = group.sort_values("train sequences")
-            label = f"{key[0]} sizes, patience {key[1]}" + ("" if key[2] == "pairs" else " (headline split)")
-            marker = "o" if key[2] == "pairs" else "D"
+            label = f"{key[0]} sizes, patience {key[1]}, lr {key[2]:g}" + ("" if key[3] == "pairs" else " (headline split)")
+            marker = "o" if key[3] == "pairs" else "D"
             ax.plot(group["train sequences"], group["test TPR none"], marker=marker, color=colours[key], label=label)
             ax.plot(group["train sequences"], group["train TPR none"], marker=marker, ls=":", color=colours[key], alpha=0.7)
         ax.set_xscale("log", base=2)
