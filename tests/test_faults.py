@@ -402,6 +402,19 @@ def test_publishing_is_all_or_nothing(chain, tmp_path, monkeypatch, capsys):
         runner.publish(chain / "runs/smoke", list(STAGES))
     assert len(renames) == len(STAGES) and "every notebook in notebooks/ is new" in capsys.readouterr().err
     assert all(not p.name.endswith(".publishing") for p in notebooks.iterdir())
+    from prefstudy.chain import runner as chain_runner
+
+    renames.clear()
+    monkeypatch.setattr(runner.os, "replace", lambda source, target: (renames.append(target), os.kill(os.getpid(), signal.SIGTERM)
+                                                                      if len(renames) == 2 else None, real_replace(source, target)))
+    previous = signal.signal(signal.SIGTERM, chain_runner.terminate_as_interrupt)  # as the command line installs it
+    monkeypatch.setattr(chain_runner, "_TERMINATED", False)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            runner.publish(chain / "runs/smoke", list(STAGES))
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert len(renames) == len(STAGES) and chain_runner._interrupted_status() == 143  # SIGTERM held back, then 143
 
 
 def test_a_model_folder_copied_over_another_is_refused(chain):

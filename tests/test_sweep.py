@@ -48,9 +48,10 @@ def test_sweep_trains_on_ray_and_its_tables_equal_the_runners(chain, smoke_chain
 
 
 def test_a_killed_sweep_resumes_to_the_same_numbers(chain, tmp_path):
-    # a longer-training copy of the smoke config, on the smoke chain's stages 01-04
+    # a longer-training copy of the smoke config, on the smoke chain's stages 01-04 (long enough that the kill lands
+    # mid-training on a fast machine: 30 epochs once finished before the cancelled task stopped)
     config = tmp_path / "smoke_long.yaml"
-    config.write_text(SMOKE.read_text().replace("max_epochs: 2", "max_epochs: 30\n  patience: 100000").split("  models:")[0]
+    config.write_text(SMOKE.read_text().replace("max_epochs: 2", "max_epochs: 100\n  patience: 100000").split("  models:")[0]
                       + "  models: [distribution_none]\n")
     (chain / "runs/smoke_long").mkdir()
     for stage in sorted((chain / "data/smoke").glob("0[1-4]_*")):

@@ -79,7 +79,10 @@ def publish(runs_dir: Path, stages: list) -> None:
         finally:
             for s, handler in previous.items():
                 signal.signal(s, handler)
-        if held:
+        if held:  # deliver the first held signal to its own handler (SIGTERM's records exit status 143)
+            handler = previous[held[0]]
+            if callable(handler):
+                handler(held[0], None)
             raise KeyboardInterrupt
     except (KeyboardInterrupt, SystemExit):
         if renamed:
