@@ -62,7 +62,7 @@ def test_seed_cells_and_claims_across_seeds():
     import pandas as pd
 
     from prefstudy.evaluation.claims import Cell, Claim
-    from prefstudy.evaluation.seeds import claims_across_seeds, seed_cells, seed_summary, seed_view
+    from prefstudy.evaluation.seeds import claims_across_seeds, seed_cells, seed_verdicts, seed_view, seeds_disagree
 
     def rows(single, distribution):
         return pd.DataFrame([{"model": m, "beta_eval": "none", "metric": "TPR", "estimate": v, "low": v - 0.01, "high": v + 0.01}
@@ -77,7 +77,8 @@ def test_seed_cells_and_claims_across_seeds():
     table = claims_across_seeds(by_seed, [claim])
     assert list(table.iloc[0][["seed 0", "seed 1", "seed 2"]]) == ["holds", "does not hold", "holds"]
     assert table.iloc[0]["across seeds"] == "inconclusive"
-    assert seed_summary(table)["claims whose verdict differs between seeds"] == 1
+    assert seeds_disagree(table) == 1
+    assert seed_verdicts(table).loc["holds"].tolist() == [1, 0, 1, 0]  # seeds 0, 1, 2, then across them
 
 
 def test_the_scaling_study_is_rendered_from_its_committed_csv_where_data_are_absent(isolated, write_config):

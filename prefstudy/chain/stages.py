@@ -41,7 +41,7 @@ class StageSpec:
     # enters its identity: a session saved after notebook 06 ran makes it stale)
     external: tuple[str, ...] = ()
     # notebook parameters naming companion configs whose results the stage shows (the other
-    # readings of the split, the robustness study): their 04 and 05 content enters its identity
+    # readings of the split, the seed studies, the robustness study): their 04 and 05 content enters its identity
     companions: tuple[str, ...] = ()
 
     @property

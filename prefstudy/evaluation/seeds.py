@@ -63,12 +63,18 @@ def claims_across_seeds(rows_by_seed: dict[int, pd.DataFrame], claims: list[Clai
     return table
 
 
-def seed_summary(claims: pd.DataFrame) -> dict:
-    """How many claims each verdict has per seed and across the seeds, and how many differ."""
+def seed_verdicts(claims: pd.DataFrame) -> pd.DataFrame:
+    """How many claims get each verdict, per training seed and across the seeds (from
+    :func:`claims_across_seeds`): one row per verdict."""
     columns = [c for c in claims.columns if c.startswith("seed ") or c == "across seeds"]
-    counts = {c: claims[c].value_counts().to_dict() for c in columns}
-    differ = int((claims[[c for c in columns if c.startswith("seed ")]].nunique(axis=1) > 1).sum())
-    return {"verdicts": counts, "claims whose verdict differs between seeds": differ}
+    order = ["holds", "does not hold", "inconclusive", "not evaluated"]
+    table = pd.DataFrame({c: claims[c].value_counts() for c in columns}).reindex(order).fillna(0).astype(int)
+    return table[table.sum(axis=1) > 0].rename_axis(index="verdict")
+
+
+def seeds_disagree(claims: pd.DataFrame) -> int:
+    """How many claims get different verdicts from different training seeds."""
+    return int((claims[[c for c in claims.columns if c.startswith("seed ")]].nunique(axis=1) > 1).sum())
 
 
 def gather_seeds(study: StudyConfig, rows: pd.DataFrame, paths: list[str]) -> tuple[dict[int, pd.DataFrame], list[str]]:
