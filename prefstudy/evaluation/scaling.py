@@ -24,7 +24,9 @@ from ..core.config import StudyConfig, load_config
 SCALING_CONFIGS = "configs/scaling_*.yaml"
 SCALING_CSV = PROJECT_ROOT / "figures" / "scaling" / "scaling.csv"
 TRAIN_SAMPLE = 20_000  # training examples scored per model for its train TPR
-KEY = ["config", "model"]
+COLUMNS = ["config", "model", "split", "M", "sizes", "patience", "max_epochs", "learning_rate", "train sequences",
+           "kept epoch", "last epoch", "test TPR none", "test TPR 10", "test AOR none", "test AOR 10", "train TPR none",
+           "train TPR 10", "code"]
 
 
 def setting(config: StudyConfig) -> dict:
@@ -96,7 +98,7 @@ def collect_scaling(paths: list[Path]) -> tuple[pd.DataFrame, list[str]]:
                 row[f"train TPR {label}"] = train_tpr(config, model, beta)
             row["code"] = manifest["inputs"]["code"][:12]
             rows.append(row)
-    return pd.DataFrame(rows), absent
+    return pd.DataFrame(rows, columns=COLUMNS), absent
 
 
 def write_scaling(paths: list[Path], out: Path = SCALING_CSV) -> tuple[pd.DataFrame, list[str]]:
@@ -105,7 +107,7 @@ def write_scaling(paths: list[Path], out: Path = SCALING_CSV) -> tuple[pd.DataFr
     fresh, absent = collect_scaling(paths)
     kept: list[str] = []
     if out.is_file() and absent:
-        old = pd.read_csv(out)
+        old = pd.read_csv(out).reindex(columns=COLUMNS)  # a column the committed CSV predates stays empty
         pattern = "|".join(re.escape(a) for a in absent)
         reuse = old[(old.config + "/" + old.model).str.fullmatch(f"({pattern})(/.*)?")]
         if len(reuse):
