@@ -127,7 +127,12 @@ def write_scaling(paths: list[Path], out: Path = SCALING_CSV) -> tuple[pd.DataFr
 
 def scaling_figure(table: pd.DataFrame) -> Figure:
     """Test TPR (solid) and train TPR (dotted) at beta = none against the distinct training
-    sequences, one panel per model, one colour per (sizes, patience, learning rate, split)."""
+    sequences, one panel per model, one colour per (sizes, patience, learning rate, split),
+    the paper's test TPR dashed (at its own scale, M = 2,627,664)."""
+    from .paper import paper_table1
+
+    reference = paper_table1()
+    paper = reference[(reference.metric == "TPR") & (reference.beta_eval == "none")].set_index("model").paper
     models = list(dict.fromkeys(table.model))
     fig, axes = plt.subplots(1, len(models), figsize=(4.2 * len(models), 4.0), squeeze=False, sharey=True)
     columns = ["sizes", "patience", "learning_rate", "split"]
@@ -141,13 +146,23 @@ def scaling_figure(table: pd.DataFrame) -> Figure:
             marker = "o" if key[3] == "pairs" else "D"
             ax.plot(group["train sequences"], group["test TPR none"], marker=marker, color=colours[key], label=label)
             ax.plot(group["train sequences"], group["train TPR none"], marker=marker, ls=":", color=colours[key], alpha=0.7)
+        if model in paper.index:
+            ax.axhline(paper[model], color="black", ls="--", lw=1, label="the paper's test TPR (its scale)")
         ax.set_xscale("log", base=2)
+        sequences = sorted(set(table["train sequences"]))
+        ax.set_xticks(sequences, [f"{n:,}" for n in sequences], rotation=30 if len(sequences) > 3 else 0)
+        ax.minorticks_off()
         ax.set_title(model)
         ax.set_xlabel("distinct training sequences")
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel("TPR at β = ∅ (solid: test, dotted: train)")
-    handles, labels = axes[0, 0].get_legend_handles_labels()
+    handles, labels = [], []
+    for ax in axes[0]:  # every setting once, and the paper's line
+        for handle, label in zip(*ax.get_legend_handles_labels()):
+            if label not in labels:
+                handles.append(handle)
+                labels.append(label)
     fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), bbox_to_anchor=(0.5, 0.0))
     fig.tight_layout(rect=(0, 0.06 + 0.04 * (len(labels) > 4), 1, 1))
     return fig
