@@ -95,17 +95,33 @@ def test_pool_is_deterministic_distinct_and_valid(tiny_config, tmp_path):
         assert costs[t, p] == pytest.approx(costs[:, p].min())
 
 
-def test_corrupted_cached_plan_names_episode_plan_and_step(tiny_config, tmp_path):
-    tasks = tasks_for(tiny_config)
+def _edit_first_cached_plan(config, tmp_path, edit):
+    """Plan the tiny config into a cache, apply ``edit`` to task ep00/p00's first plan (a list of
+    [name, args]) and re-sign the entry, as a bug in the planner's own output would write it."""
+    tasks = tasks_for(config)
     cache = tmp_path / "cache"
-    plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
-    path = cache / f"{task_hash(tasks[1], tiny_config.planner.top_k, 'symk')}.json"
+    plan_pool(tasks, config, cache_dir=cache, show_progress=False)
+    path = cache / f"{task_hash(tasks[1], config.planner.top_k, 'symk')}.json"
     data = json.loads(path.read_text())
-    plan = data["plans"][0]
-    pick = next(i for i, (name, _) in enumerate(plan) if name == "pick")
-    data["plans"][0] = plan[:pick - 2] + plan[pick:]  # drop the navigation and the opening
-    data["sha256"] = _payload_hash(data)  # re-signed, as a bug in the planner's own output would be
+    data["plans"][0] = edit(data["plans"][0])
+    data["sha256"] = _payload_hash(data)
     path.write_text(json.dumps(data))
+    return tasks, cache
+
+
+def _drop_the_navigation_and_the_opening(plan):
+    pick = next(i for i, (name, _) in enumerate(plan) if name == "pick")
+    return plan[:pick - 2] + plan[pick:]
+
+
+def _flip_the_last_soft_goal(plan):
+    last = plan[-1][0]
+    plan[-1][0] = ("forgo_" + last.removeprefix("collect_")) if last.startswith("collect_") else ("collect_" + last.removeprefix("forgo_"))
+    return plan
+
+
+def test_corrupted_cached_plan_names_episode_plan_and_step(tiny_config, tmp_path):
+    tasks, cache = _edit_first_cached_plan(tiny_config, tmp_path, _drop_the_navigation_and_the_opening)
     with pytest.raises(PlanningError, match=r"episode ep00, ep00/p00 plan 1, step \d+ pick"):
         plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
 
@@ -240,16 +256,7 @@ def test_compiled_plans_pass_and_each_corruption_is_rejected(write_config):
 
 
 def test_plan_pool_refuses_a_compiled_plan_whose_bookkeeping_is_wrong(tiny_config, tmp_path):
-    """A cached plan that forgoes nothing it should (re-signed, as a planner bug would write it)."""
-    tasks = tasks_for(tiny_config)
-    cache = tmp_path / "cache"
-    plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
-    path = cache / f"{task_hash(tasks[1], tiny_config.planner.top_k, 'symk')}.json"
-    data = json.loads(path.read_text())
-    plan = data["plans"][0]
-    last = plan[-1][0]
-    plan[-1][0] = ("forgo_" + last.removeprefix("collect_")) if last.startswith("collect_") else ("collect_" + last.removeprefix("forgo_"))
-    data["sha256"] = _payload_hash(data)
-    path.write_text(json.dumps(data))
+    """A cached plan whose last soft goal is collected where it was forgone (or the reverse)."""
+    tasks, cache = _edit_first_cached_plan(tiny_config, tmp_path, _flip_the_last_soft_goal)
     with pytest.raises(PlanningError, match="ep00/p00 plan 1"):
         plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
