@@ -87,3 +87,13 @@ def test_the_ground_floor_imports_nothing_else_of_the_package():
                 assert node.level == 1 or (node.level == 2 and node.module is None), f"{path.name} imports {node.module}"
             if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                 assert not node.module.startswith("prefstudy"), f"{path.name} imports {node.module}"
+
+
+def test_a_training_seed_retrains_on_the_same_data(write_config):
+    """training.seed changes only the training runs' seed: the data sections stay the study's."""
+    from prefstudy.core.config import load_config
+
+    plain = load_config(write_config("seed: 3\n", "plain"))
+    seeded = load_config(write_config("seed: 3\ntraining:\n  seed: 1\n", "seeded"))
+    assert plain.training_seed == 3 and seeded.training_seed == 1
+    assert all(plain.section(s) == seeded.section(s) for s in ("seed", "episodes", "users", "dataset"))

@@ -193,6 +193,12 @@ class StudyConfig:
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     training: TrainingConfig = field(default_factory=TrainingConfig)
 
+    @property
+    def training_seed(self) -> int:
+        """``training.seed`` where given, else the study's seed (a seed study: the same data,
+        trained again)."""
+        return self.seed if self.training.seed is None else self.training.seed
+
     def section(self, name: str) -> dict[str, Any]:
         """A section as plain data (for manifests). Sub-preference values become a list of
         [value, weight] pairs: manifests are written with sorted keys, and the order of the

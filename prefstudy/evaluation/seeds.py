@@ -87,11 +87,11 @@ def gather_seeds(study: StudyConfig, rows: pd.DataFrame, paths: list[str]) -> tu
     """
     from .results import companion_problem, gather_rows
 
-    by_seed = {study.seed if study.training.seed is None else study.training.seed: rows}
+    by_seed = {study.training_seed: rows}
     problems = []
     for path in paths:
         other = load_config(path)
-        seed = other.seed if other.training.seed is None else other.training.seed
+        seed = other.training_seed
         problem = companion_problem(study, other, path, f"the seed study with training seed {seed}")
         if problem is not None:
             problems.append(problem)

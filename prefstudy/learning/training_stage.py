@@ -89,7 +89,7 @@ def run_grid(
     results, rows = [], []
     for point in grid(config.training):
         result = train_one(config, point, tensors, train, val, space.head_sizes, folder / f"checkpoint_{point.tag}.pt",
-                           training_seed(config), on_evaluation, spec.architecture)
+                           config.training_seed, on_evaluation, spec.architecture)
         model = build_model(config, space.head_sizes, tensors, spec.architecture)
         model.load_state_dict(result.best_state)
         model.eval()
@@ -102,11 +102,6 @@ def run_grid(
     best = min(results, key=lambda r: r[0])[1]
     histories = {r.point.tag: history_frame(r) for _, r in results}
     return best, pd.DataFrame(rows), tensors, histories
-
-
-def training_seed(config: StudyConfig) -> int:
-    """``training.seed`` where given, else the study's seed (the same data, trained again)."""
-    return config.seed if config.training.seed is None else config.training.seed
 
 
 def _eval_model(config: StudyConfig, spec: ModelSpec, state: dict, tensors: PoolTensors, space: PreferenceSpace):
