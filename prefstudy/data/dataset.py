@@ -287,15 +287,14 @@ def split_table(folder: Path, config: StudyConfig) -> pd.DataFrame:
     and noise-free answers also occur in train (1 for train itself), the fraction of
     noise-free ties, and how often each noisy user's choice differs from the noise-free one."""
     rows = []
-    train = load_split(folder, "train")
-    total = sum(len(load_split(folder, name)) for name in SPLITS)
-    for name in SPLITS:
-        split = load_split(folder, name)
+    parts = {name: load_split(folder, name) for name in SPLITS}
+    total = sum(len(part) for part in parts.values())
+    for name, split in parts.items():
         clean = np.asarray(split.choices(None))
         row = {"split": name, "sequences": int(len(np.unique(np.asarray(split.example_sequence)))),
                "preferences": len(split.preferences), "examples": len(split),
                "share of examples": len(split) / total,
-               "(queries, answers) in train": float(seen_in_train(train, split, None).mean()),
+               "(queries, answers) in train": float(seen_in_train(parts["train"], split, None).mean()),
                "ties (noise-free)": float((clean == 2).mean())}
         for beta in config.users.betas:
             row[f"changed at β={beta:g}"] = float((np.asarray(split.choices(beta)) != clean).mean())

@@ -37,9 +37,9 @@ def setting(config: StudyConfig) -> dict:
             "max_epochs": t.max_epochs, "learning_rate": t.learning_rates[0]}
 
 
-def train_tpr(config: StudyConfig, model_name: str, beta: float | None, seed: int = 0) -> float:
+def train_tprs(config: StudyConfig, model_name: str, betas: tuple[float | None, ...], seed: int = 0) -> list[float]:
     """TPR of the kept model ``model_name`` on a seeded sample of at most :data:`TRAIN_SAMPLE`
-    training examples, users at ``beta``."""
+    training examples, users at each of ``betas`` (the model and data loaded once)."""
     import torch
 
     from ..data.dataset import load_split
@@ -56,9 +56,9 @@ def train_tpr(config: StudyConfig, model_name: str, beta: float | None, seed: in
     model = load_trained(config, space, tensors, stage_dir(config.name, "05_train_model"), model_name)
     train = load_split(stage_dir(config.name, "03_simulated_users"), "train")
     rows = np.sort(np.random.default_rng(seed).permutation(len(train))[:TRAIN_SAMPLE])
-    queries = np.asarray(train.example_queries()[rows])
-    values = predict(model, tensors, queries, np.asarray(train.choices(beta))[rows], "cpu")
-    return float((space.index_of(values) == np.asarray(train.example_preference)[rows]).mean())
+    queries, true = np.asarray(train.example_queries()[rows]), np.asarray(train.example_preference)[rows]
+    return [float((space.index_of(predict(model, tensors, queries, np.asarray(train.choices(beta))[rows], "cpu")) == true).mean())
+            for beta in betas]
 
 
 def collect_scaling(paths: list[Path]) -> tuple[pd.DataFrame, list[str]]:
@@ -94,8 +94,7 @@ def collect_scaling(paths: list[Path]) -> tuple[pd.DataFrame, list[str]]:
             for metric in ("TPR", "AOR"):
                 for beta in ("none", "10"):
                     row[f"test {metric} {beta}"] = float(evaluation.get((metric, beta), np.nan))
-            for beta, label in ((None, "none"), (10.0, "10")):
-                row[f"train TPR {label}"] = train_tpr(config, model, beta)
+            row["train TPR none"], row["train TPR 10"] = train_tprs(config, model, (None, 10.0))
             row["code"] = manifest["inputs"]["code"][:12]
             rows.append(row)
     return pd.DataFrame(rows, columns=COLUMNS), absent
