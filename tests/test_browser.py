@@ -87,7 +87,8 @@ def lab(tmp_path_factory):
     shutil.copytree(ROOT / "notebooks", root / "notebooks")
     fixture = json.loads(NOTEBOOKS[0].read_text())
     fixture["cells"] = [fixture["cells"][0], *fault_cells()]
-    (root / "notebooks/faults.ipynb").write_text(json.dumps(fixture))
+    (root / "faults").mkdir()  # apart from notebooks/, so the file browser in the screenshots lists only the chain's
+    (root / "faults/faults.ipynb").write_text(json.dumps(fixture))
     port = free_port()
     server = subprocess.Popen(
         [sys.executable, "-m", "jupyter", "lab", "--no-browser", f"--port={port}", "--ServerApp.ip=127.0.0.1", "--allow-root",
@@ -143,12 +144,12 @@ def expected_counts(path: Path) -> tuple[int, int]:
     return len(cells), outputs
 
 
-def open_notebook(browser, url: str, path: Path, size: tuple[int, int] = (1600, 1000)):
+def open_notebook(browser, url: str, path: Path, size: tuple[int, int] = (1600, 1000), folder: str = "notebooks"):
     """Open a notebook with the file browser open, and wait until every cell and every output
     is rendered."""
     cells, outputs = expected_counts(path)
     page = browser.new_page(viewport={"width": size[0], "height": size[1]})
-    page.goto(f"{url}/lab/tree/notebooks/{path.name}?reset", wait_until="domcontentloaded")  # ?reset: no other notebook open
+    page.goto(f"{url}/lab/tree/{folder}/{path.name}?reset", wait_until="domcontentloaded")  # ?reset: no other notebook open
     page.wait_for_function(f"() => ({CURRENT})?.querySelectorAll('.jp-Cell').length >= {cells}", timeout=90_000)
     if not page.locator("#filebrowser").is_visible():  # a reader keeps it open
         page.locator(".jp-SideBar.jp-mod-left .lm-TabBar-tab[data-id='filebrowser']").click()
@@ -178,20 +179,37 @@ def test_every_committed_notebook_reads_whole(lab, notebook, size):
         page.screenshot(path=str(SCREENSHOTS / f"{notebook.stem}_{size}.png"))
         assert problems == []
         if notebook.stem.startswith("06") and size == "1600x1000":
-            no = page.get_by_role("button", name="No", exact=True)  # JupyterLab's "notified about news?" toast
-            if no.count():
-                no.first.click()
-            table = page.locator(".jp-NotebookPanel:not(.lm-mod-hidden) .jp-Cell", has=page.locator("table caption", has_text="TPR")).first
-            table.scroll_into_view_if_needed()
-            page.wait_for_timeout(300)
-            table.screenshot(path=str(ROOT / "figures/default/notebook06_table1.png"))
+            screenshot_table1(page)
     finally:
         page.close()
 
 
+def screenshot_table1(page) -> None:
+    """`figures/default/notebook06_table1.png`: the window at 1600x1000, scrolled so that Table I
+    (its TPR and AOR halves, one output) starts at the top; fails unless both halves are whole in view."""
+    no = page.get_by_role("button", name="No", exact=True)  # JupyterLab's "notified about news?" toast
+    if no.count():
+        no.first.click()
+    box = page.evaluate("""async () => {
+      const root = """ + CURRENT + """;
+      const caption = [...root.querySelectorAll('.jp-OutputArea-output table caption')].find(c => c.textContent.startsWith('TPR'));
+      const output = caption.closest('.jp-OutputArea-output');
+      output.scrollIntoView({block: 'start'});
+      await new Promise(r => setTimeout(r, 300));
+      const tables = [...output.querySelectorAll('table')].map(t => t.getBoundingClientRect());
+      const panel = root.querySelector('.jp-WindowedPanel-outer').getBoundingClientRect();
+      return {tables: tables.length, top: Math.min(...tables.map(t => t.top)), bottom: Math.max(...tables.map(t => t.bottom)),
+              right: Math.max(...tables.map(t => t.right)), panel: [panel.top, panel.bottom, panel.right]};
+    }""")
+    assert box["tables"] == 2, box
+    top, bottom, right = box["panel"]
+    assert box["top"] >= top and box["bottom"] <= bottom and box["right"] <= right, f"Table I is not whole in the window: {box}"
+    page.screenshot(path=str(ROOT / "figures/default/notebook06_table1.png"))
+
+
 def test_the_check_catches_each_fault(lab):
     url, browser, root = lab
-    page = open_notebook(browser, url, root / "notebooks/faults.ipynb", SIZES["1366x768"])
+    page = open_notebook(browser, url, root / "faults/faults.ipynb", SIZES["1366x768"], folder="faults")
     try:
         problems = "\n".join(page.evaluate(CHECK))
     finally:
