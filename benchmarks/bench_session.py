@@ -6,7 +6,9 @@ Needs the default run's artifacts (``make reproduce``). Serves notebook 09 with 
 free port (as ``make session`` does), then, per visit: the seconds from opening the URL to the
 first screen (consent), from "I agree" through the instructions to the first query, and from
 each answer's click to the next query's storyboards. Prints medians and the issue's targets
-(first query within 5 s, next query within 1 s); the sessions it creates are deleted.
+(first query within 5 s, next query within 1 s); the sessions it creates are deleted. First,
+in this process: one storyboard drawn as the page draws it (SVG) against a sharp PNG (160 dpi,
+what the page drew before), the ratio printed.
 """
 
 from __future__ import annotations
@@ -29,6 +31,40 @@ from prefstudy.session.page import write_participant_notebook  # noqa: E402
 from tests.test_browser import CHROMIUM, free_port, wait_until_serving  # noqa: E402
 
 
+def storyboard_timings(study, repeats: int = 10) -> None:
+    """Seconds per storyboard, SVG (the page's) against PNG at 160 dpi, on the same trajectory."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("agg")
+    import matplotlib.pyplot as plt
+
+    from prefstudy.core.artifacts import stage_dir
+    from prefstudy.evaluation.storyboard import storyboard_figure
+    from prefstudy.planning.pool import load_pool
+    from prefstudy.session.page import _svg
+
+    pool = load_pool(stage_dir(study.name, "02_trajectory_pool") / "trajectory_pool.json")
+    trajectory = max(pool.trajectories, key=lambda t: len(t.actions))  # the longest plan: the slowest drawing
+
+    def png(fig) -> bytes:
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png", dpi=160)
+        plt.close(fig)
+        return buffer.getvalue()
+
+    seconds = {}
+    for name, write in (("svg", _svg), ("png", png)):
+        write(storyboard_figure([trajectory], ["A"]))  # warm
+        started = time.perf_counter()
+        for _ in range(repeats):
+            write(storyboard_figure([trajectory], ["A"]))
+        seconds[name] = (time.perf_counter() - started) / repeats
+    print(f"one storyboard ({len(trajectory.actions)} steps): SVG {seconds['svg']:.3f} s, PNG 160 dpi {seconds['png']:.3f} s "
+          f"(PNG/SVG {seconds['png'] / seconds['svg']:.2f}x)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--visits", type=int, default=3)
@@ -37,6 +73,7 @@ def main() -> None:
     from playwright.sync_api import sync_playwright
 
     study = load_config(ROOT / args.config)
+    storyboard_timings(study)
     sessions = data_root() / study.name / "sessions"
     before = set(sessions.glob("*.json")) if sessions.is_dir() else set()
     folder = Path(tempfile.mkdtemp())

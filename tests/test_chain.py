@@ -110,3 +110,32 @@ def test_stage_refuses_to_start_without_upstream(isolated):
     config = load_config(ROOT / "configs/smoke.yaml")
     with pytest.raises(ArtifactError, match="run stage 01_pddl_domain first"):
         Stage.open(config, "02_trajectory_pool")
+
+
+def test_the_experimenter_model_predicts_in_its_own_process_as_in_this_one(smoke_chain, monkeypatch):
+    """The query page's learned model, served by a child process, gives the marginals and MAP the
+    same model gives when loaded here."""
+    import numpy as np
+    import torch
+
+    from prefstudy.core.artifacts import stage_dir
+    from prefstudy.core.config import load_config
+    from prefstudy.planning.pool import load_pool
+    from prefstudy.planning.preferences import preference_space
+    from prefstudy.session.query import _load_model, model_predictor
+
+    tmp, _ = smoke_chain
+    monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))
+    config = load_config(ROOT / "configs/smoke.yaml")
+    space = preference_space(config)
+    pool = load_pool(stage_dir(config.name, "02_trajectory_pool") / "trajectory_pool.json")
+    models = stage_dir(config.name, "05_train_model")
+    served = model_predictor(config, space, pool, models, "compositional_single_1")
+    queries, choices = np.array([[[0, 1], [2, 3], [1, 4]]]), np.array([[0, 2, 1]])
+    name, marginals, preference = served(queries, choices)
+    threads = torch.get_num_threads()
+    here = _load_model(config, space, pool, models, "compositional_single_1")(queries, choices)
+    torch.set_num_threads(threads)
+    served.close()
+    assert name == here[0] == "compositional_single_1" and preference == here[2]
+    assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(marginals, here[1]))

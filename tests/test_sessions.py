@@ -187,26 +187,27 @@ def test_sessions_export_to_one_csv_row_per_answer(isolated, tiny_config, capsys
     assert "the session belongs to another study" in capsys.readouterr().err
 
 
-def test_the_model_shown_to_the_experimenter_loads_in_the_background(tmp_path):
-    """The page's first screen does not wait for torch: the predictor loads in a thread, a call
-    waits for it, and a failed load is raised in the caller's thread."""
-    import threading
+def test_the_model_shown_to_the_experimenter_runs_in_a_child_process(tmp_path):
+    """The page's kernel never imports torch: the predictor lives in a child process, which
+    loads while the page starts; a call waits for it; a failed load and a failed prediction are
+    raised in the caller; the child ends when the page closes its pipe (or dies)."""
+    import functools
+    import operator
 
-    from prefstudy.session.query import BackgroundModel, model_predictor
+    from prefstudy.core.errors import ArtifactError
+    from prefstudy.session.query import ModelProcess, model_predictor
 
-    release = threading.Event()
-
-    def load():
-        release.wait(5)
-        return lambda queries, choices: ("m", [queries.sum()], int(choices.sum()))
-
-    predictor = BackgroundModel(load)  # returns at once, the load still waiting
-    release.set()
-    assert predictor(np.ones((1, 2, 2)), np.array([[1, 2]])) == ("m", [4.0], 3)
-
-    def broken():
-        raise ValueError("no such model")
-
-    with pytest.raises(ValueError, match="no such model"):
-        BackgroundModel(broken)(np.zeros((1, 1, 2)), np.zeros((1, 1)))
+    adder = ModelProcess(functools.partial, np.add)  # load: partial(np.add); predict(q, c) = q + c
+    assert adder(np.ones((1, 2, 2)), np.full((1, 2, 2), 2)).tolist() == [[[3, 3], [3, 3]]]
+    assert adder(np.zeros(1), np.ones(1)).tolist() == [1.0]  # the child answers call after call
+    adder.close()
+    assert adder._process.returncode == 0
+    with pytest.raises(ArtifactError, match="model process ended"):
+        adder(np.zeros(1), np.zeros(1))
+    with pytest.raises(ZeroDivisionError):
+        ModelProcess(operator.truediv, 1, 0)(np.zeros(1), np.zeros(1))  # the load fails
+    reshaper = ModelProcess(functools.partial, np.reshape)
+    with pytest.raises(ValueError, match="reshape"):
+        reshaper(np.zeros(3), (2, 2))  # the prediction fails; the child lives on
+    assert reshaper(np.zeros(4), (2, 2)).shape == (2, 2)
     assert model_predictor(None, None, None, tmp_path, "compositional_distribution_10") is None  # not trained: none shown

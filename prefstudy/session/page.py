@@ -21,6 +21,8 @@ import html
 import io
 import json
 import time
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +31,6 @@ from .files import REVEAL_ANSWERS, session_path
 from .query import QuerySession
 
 REPEAT_CLICK_S = 0.6  # a click handled this soon after a new query was drawn repeats the previous one
-PNG_DPI = 160  # storyboards are 6.6 in wide: about 1,050 px, sharp at half a 1366 px screen on a 2x display
 
 CONSENT = """<h2>Which way should the robot set the table?</h2>
 <p>Thank you for taking part. A robot will set a table: it fetches a <b>bowl</b> from a drawer and an
@@ -60,13 +61,53 @@ QUESTIONS = {
 NO_PREFERENCE_VALUES = ("no_preference", "none", "either")
 
 
-def _png(fig) -> bytes:
+def _svg(fig) -> bytes:
+    """A figure as SVG (text as paths): crisp at any size and pixel ratio, the same in every
+    browser, and about twice as fast to write as a sharp PNG."""
     import matplotlib.pyplot as plt
 
     buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=PNG_DPI)
+    fig.savefig(buffer, format="svg", metadata={"Date": None})
     plt.close(fig)
     return buffer.getvalue()
+
+
+class Drawings:
+    """The page's drawings, made on one worker thread: matplotlib is imported and used there
+    only (it is not thread-safe), so the page's first screen does not wait for it, and the
+    page can ask for the next screen's storyboards while the participant reads this one.
+
+    Args:
+        pool: the trajectory pool the storyboards show.
+    """
+
+    def __init__(self, pool) -> None:
+        self._pool = pool
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="drawings")
+        self._ahead: dict[tuple, Future] = {}
+
+    def _storyboards(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> list[bytes]:
+        from ..evaluation.storyboard import storyboard_figure, storyboard_height
+
+        shown = [self._pool.trajectories[i] for i in ids]
+        height = storyboard_height(shown)  # the taller plan sets one height and scale for all
+        return [_svg(storyboard_figure([t], [title], height)) for t, title in zip(shown, titles)]
+
+    def prepare(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> None:
+        """Start drawing these storyboards (one SVG per trajectory) for a later :meth:`storyboards`."""
+        key = (tuple(int(i) for i in ids), tuple(titles))
+        if key not in self._ahead:
+            self._ahead[key] = self._worker.submit(self._storyboards, *key)
+
+    def storyboards(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> list[bytes]:
+        """Storyboards at one height and scale (the taller plan sets it), one SVG each; waits for
+        them if :meth:`prepare` started them, and re-raises a drawing's error."""
+        self.prepare(ids, titles)
+        return self._ahead.pop((tuple(int(i) for i in ids), tuple(titles))).result()
+
+    def figure(self, make: Callable) -> bytes:
+        """The figure ``make()`` returns, drawn on the worker thread, as SVG."""
+        return self._worker.submit(lambda: _svg(make())).result()
 
 
 def question(sub) -> tuple[str, list[tuple[str, int]]]:
@@ -113,20 +154,15 @@ def session_widgets(session: QuerySession, pool, space, experimenter: bool = Fal
     """The page for ``session`` (see the module's docstring)."""
     import ipywidgets as w
 
-    from ..evaluation.storyboard import storyboard_figure, storyboard_height
-
-    def storyboards(ids: tuple[int, ...], titles: tuple[str, ...]) -> list[bytes]:
-        """Storyboards at one height and scale (the taller plan sets it), one PNG each."""
-        shown = [pool.trajectories[i] for i in ids]
-        height = storyboard_height(shown)
-        return [_png(storyboard_figure([t], [title], height)) for t, title in zip(shown, titles)]
-
+    drawings = Drawings(pool)
+    storyboards = drawings.storyboards
+    example_pair = tuple(int(t) for t in session.pairs[-1])  # an example pair of the participant's episode
     box = w.VBox()
     state = w.HTML()  # hidden: the page's state for tests
     message = w.HTML()
     panel = w.VBox(layout={"display": "flex" if experimenter else "none"})
     picture = {"layout": {"width": "49.5%", "height": "auto"}}
-    left, right = w.Image(format="png", **picture), w.Image(format="png", **picture)
+    left, right = w.Image(format="svg+xml", **picture), w.Image(format="svg+xml", **picture)
     header = w.HTML()
     status = w.HTML()
     buttons = {side: w.Button(description=label, layout={"width": "32%", "height": "46px"})
@@ -148,8 +184,8 @@ def session_widgets(session: QuerySession, pool, space, experimenter: bool = Fal
     def render_panel() -> None:
         if not experimenter:
             return
-        figure = w.Image(value=_png(marginal_figure(session, space, session.model_marginals)), format="png",
-                         layout={"width": "90%"})
+        figure = w.Image(value=drawings.figure(lambda: marginal_figure(session, space, session.model_marginals)),
+                         format="svg+xml", layout={"width": "90%"})
         pair = "" if session.done else " · A: trajectory {} · B: trajectory {} · left: trajectory {}".format(
             *session.current_pair(), session.current_sides()[0])
         path = session_path(session.folder, session.session.session_id)
@@ -167,15 +203,16 @@ def session_widgets(session: QuerySession, pool, space, experimenter: bool = Fal
         agree.on_click(on_agree)
         box.children = (w.HTML(CONSENT), agree)
         mirror("consent", session=session.session.session_id)
+        drawings.prepare(example_pair, ("Example A", "Example B"))  # drawn while the participant reads
+        drawings.prepare(session.current_sides(), ("A", "B"))
 
     def show_instructions() -> None:
-        a, b = (int(t) for t in session.pairs[-1])  # an example pair of the participant's episode
-        example_left, example_right = storyboards((a, b), ("Example A", "Example B"))
+        example_left, example_right = storyboards(example_pair, ("Example A", "Example B"))
         start = w.Button(description="Start the questions", layout={"width": "220px", "height": "46px"})
         start.on_click(lambda _button: show_query())
         box.children = (w.HTML(INSTRUCTIONS), start,
-                        w.HBox([w.Image(value=example_left, format="png", **picture),
-                                w.Image(value=example_right, format="png", **picture)]))
+                        w.HBox([w.Image(value=example_left, format="svg+xml", **picture),
+                                w.Image(value=example_right, format="svg+xml", **picture)]))
         mirror("instructions", session=session.session.session_id)
 
     def show_query() -> None:
@@ -240,6 +277,7 @@ def session_widgets(session: QuerySession, pool, space, experimenter: bool = Fal
         box.children = (*rows, save)
         render_panel()
         mirror("state", session=session.session.session_id)
+        drawings.prepare((pool.optimal[session.session.episode][session.map_preference()],), ("The robot's plan for you",))
 
     def show_reveal() -> None:
         best = session.map_preference()
@@ -258,7 +296,7 @@ def session_widgets(session: QuerySession, pool, space, experimenter: bool = Fal
         finish.on_click(on_finish)
         box.children = (w.HTML(f"<h2>What the robot inferred from your answers</h2><p data-preference='{best}'>"
                                f"{preference_words(space, best)}</p>"),
-                        w.Image(value=plan, format="png", layout={"width": "60%"}),
+                        w.Image(value=plan, format="svg+xml", layout={"width": "60%"}),
                         w.HTML("<p><b>Is this how you would want it done?</b> (optional)</p>"), verdict, finish, thanks)
         render_panel()
         mirror("reveal", session=session.session.session_id, preference=best)
