@@ -1,6 +1,6 @@
 """The query page's timings, as a participant meets them, in Debian's Chromium (Playwright).
 
-    .venv/bin/python benchmarks/bench_session.py [--visits 3] [--config configs/default.yaml]
+    .venv/bin/python benchmarks/bench_session.py [--visits 10] [--config configs/default.yaml]
 
 Needs the default run's artifacts (``make reproduce``). Serves notebook 09 with Voilà on a
 free port (as ``make session`` does), then, per visit: the seconds from opening the URL to the
@@ -67,7 +67,7 @@ def storyboard_timings(study, repeats: int = 10) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--visits", type=int, default=3)
+    parser.add_argument("--visits", type=int, default=10)  # medians of at least 10
     parser.add_argument("--config", default="configs/default.yaml")
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright

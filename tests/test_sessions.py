@@ -211,3 +211,32 @@ def test_the_model_shown_to_the_experimenter_runs_in_a_child_process(tmp_path):
         reshaper(np.zeros(3), (2, 2))  # the prediction fails; the child lives on
     assert reshaper(np.zeros(4), (2, 2)).shape == (2, 2)
     assert model_predictor(None, None, None, tmp_path, "compositional_distribution_10") is None  # not trained: none shown
+
+
+def test_the_consent_text_is_the_studys_own_file_beside_its_config(tmp_path):
+    """`<config>.consent.html` beside the config replaces the built-in consent text; one that
+    cannot be read, or is empty, is a one-line error naming the file, before any participant
+    sees the page (`python -m prefstudy sessions page --config ...`)."""
+    import subprocess
+    import sys
+
+    from prefstudy.core.errors import ConfigError
+    from prefstudy.session.page import CONSENT, consent_html
+    from tests.conftest import ROOT
+
+    config = tmp_path / "study.yaml"
+    config.write_text((ROOT / "configs/smoke.yaml").read_text())
+    assert consent_html(config) == CONSENT
+    own = tmp_path / "study.consent.html"
+    own.write_text("<h2>Approved wording</h2><p>Protocol 2026-17.</p>", encoding="utf-8")
+    assert consent_html(config) == own.read_text()
+    own.write_bytes(b"\xff\xfe not UTF-8 \x80")
+    with pytest.raises(ConfigError, match=r"study\.consent\.html: the consent text cannot be read.*save it as UTF-8"):
+        consent_html(config)
+    own.write_text("  \n")
+    with pytest.raises(ConfigError, match="the consent text is empty"):
+        consent_html(config)
+    result = subprocess.run([sys.executable, "-m", "prefstudy", "sessions", "page", "--config", str(config), "--out",
+                             str(tmp_path / "page.ipynb")], cwd=ROOT, capture_output=True, text=True)
+    assert result.returncode == 2 and "the consent text is empty" in result.stderr and "Traceback" not in result.stderr
+    assert not (tmp_path / "page.ipynb").exists()

@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     sessions = sub.add_parser("sessions", help="a study with people: its page and its saved sessions")
     sessions.add_argument("action", choices=["export", "page"],
                           help="export: every complete, valid session to one CSV; page: the notebook Voila serves")
-    sessions.add_argument("--config", type=Path, help="the study (export)")
+    sessions.add_argument("--config", type=Path, help="the study (export; page: its consent text is checked)")
     sessions.add_argument("--out", type=Path, help="the file to write (export: default data/<config>/sessions.csv)")
     sub.add_parser("scaling", help="collect the scaling study (configs/scaling_*.yaml) into figures/scaling/")
     args = parser.parse_args(argv)
@@ -54,8 +54,11 @@ def main(argv: list[str] | None = None) -> int:
                 raise PrefstudyError("sessions export: give the study's --config (e.g. configs/default.yaml)")
             print(f"wrote {export_sessions(load_config(args.config), args.out)}")
         elif args.command == "sessions":
-            from ..session.page import write_participant_notebook
+            from ..session.page import consent_html, write_participant_notebook
 
+            if args.config is not None:  # a consent text that cannot be shown fails here, not in a participant's page
+                load_config(args.config)
+                consent_html(args.config)
             out = args.out or RUNS_ROOT / "session" / "09_query_session.ipynb"
             print(f"wrote {write_participant_notebook(PROJECT_ROOT / 'notebooks/09_query_session.ipynb', out)}")
         elif args.command == "scaling":

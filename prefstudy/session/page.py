@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.errors import ConfigError
 from .files import REVEAL_ANSWERS, session_path
 from .query import QuerySession
 
@@ -48,6 +49,24 @@ at the end (hatched: left open); a dashed outline means it was open before the r
 The legend under each plan says the same.</p>
 <p>Below is an example of the two plans you will compare. Take your time with each pair, then
 choose the plan you prefer, or "No preference".</p>"""
+
+
+
+def consent_html(config: str | Path) -> str:
+    """The consent screen's text: the HTML file ``<config>.consent.html`` beside the study's
+    config (e.g. ``configs/default.consent.html``: the wording an ethics board approved), or
+    the built-in :data:`CONSENT` when there is none."""
+    path = Path(config).with_suffix(".consent.html")
+    if not path.is_file():
+        return CONSENT
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError(f"{path}: the consent text cannot be read ({error.__class__.__name__}); save it as UTF-8 HTML") from None
+    if not text.strip():
+        raise ConfigError(f"{path}: the consent text is empty; write it, or delete the file to use the built-in text")
+    return text
+
 
 # Plain questions for the sub-preferences the study knows; any other is asked by its name.
 QUESTIONS = {
@@ -150,8 +169,9 @@ def marginal_figure(session: QuerySession, space, model_marginals: list[np.ndarr
     return fig
 
 
-def session_widgets(session: QuerySession, pool, space, experimenter: bool = False):
-    """The page for ``session`` (see the module's docstring)."""
+def session_widgets(session: QuerySession, pool, space, experimenter: bool = False, consent: str = CONSENT):
+    """The page for ``session`` (see the module's docstring); ``consent`` is the consent
+    screen's HTML (:func:`consent_html`)."""
     import ipywidgets as w
 
     drawings = Drawings(pool)
@@ -201,7 +221,7 @@ def session_widgets(session: QuerySession, pool, space, experimenter: bool = Fal
             show_instructions()
 
         agree.on_click(on_agree)
-        box.children = (w.HTML(CONSENT), agree)
+        box.children = (w.HTML(consent), agree)
         mirror("consent", session=session.session.session_id)
         drawings.prepare(example_pair, ("Example A", "Example B"))  # drawn while the participant reads
         drawings.prepare(session.current_sides(), ("A", "B"))
