@@ -51,7 +51,6 @@ The legend under each plan says the same.</p>
 choose the plan you prefer, or "No preference".</p>"""
 
 
-
 def consent_html(config: str | Path) -> str:
     """The consent screen's text: the HTML file ``<config>.consent.html`` beside the study's
     config (e.g. ``configs/default.consent.html``: the wording an ethics board approved), or
