@@ -127,3 +127,25 @@ def test_a_pmf_figure_of_no_examples_says_so():
 
     fig = pmf_figure([np.zeros((0, 3))], ["head"], [("a", "b", "c")], [])
     assert "one-hot" in fig.axes[0].texts[0].get_text()
+
+
+def test_a_loss_point_averaging_fewer_steps_is_drawn_hollow():
+    """The epoch cap can end the last averaging window early: that point is noisier, not worse,
+    and is drawn hollow (with its legend entry); a curve of full windows has no hollow point."""
+    from types import SimpleNamespace
+
+    from prefstudy.evaluation.figures import loss_curve_figure
+
+    def hollow_points(steps: list[int]) -> list[float]:
+        history = pd.DataFrame({"step": steps, "epoch": np.array(steps) / 8, "train_loss": np.linspace(3, 1, len(steps)),
+                                "val_loss": np.linspace(3.5, 3, len(steps))})
+        kept = SimpleNamespace(epoch=1.0, val_loss=3.2)
+        fig = loss_curve_figure({"bs256_lr0.01": history}, SimpleNamespace(point=SimpleNamespace(tag="bs256_lr0.01"), kept={"loss": kept}),
+                                "distribution_none", "loss")
+        lines = [line for line in fig.axes[0].get_lines() if line.get_marker() == "o" and line.get_markerfacecolor() == "white"]
+        labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+        assert ("mean of fewer steps (noisier)" in labels) == bool(lines)
+        return [x for line in lines for x in line.get_xdata()]
+
+    assert hollow_points([4, 8, 12, 16, 18]) == [18 / 8]
+    assert hollow_points([4, 8, 12, 16, 20]) == []

@@ -165,9 +165,9 @@ def pmf_figure(heads: list[np.ndarray], head_names: list[str], value_names: list
 
 @styled
 def loss_curve_figure(histories: dict[str, pd.DataFrame], result, model: str, rule: str) -> Figure:
-    """Training loss (uncertainty-weighted, mean over the steps since the previous evaluation)
-    and sampled validation loss per evaluation, one line per grid point; the state ``rule``
-    kept in the selected run is marked.
+    """Training loss (uncertainty-weighted, mean over the steps since the previous evaluation;
+    hollow where that mean covers fewer steps than the others) and sampled validation loss per
+    evaluation, one line per grid point; the state ``rule`` kept in the selected run is marked.
 
     Args:
         histories: grid-point tag -> history rows (epoch, train_loss, val_loss).
@@ -176,10 +176,20 @@ def loss_curve_figure(histories: dict[str, pd.DataFrame], result, model: str, ru
     best = result.point.tag
     kept = result.kept[rule]
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.1))
+    short_said = False
     for tag, history in histories.items():
         style = {"lw": 1.6} if tag == best else {"ls": ":", "lw": 1.0}
-        axes[0].plot(history["epoch"], history["train_loss"], label=tag + (" (selected)" if tag == best else ""), **style)
+        line, = axes[0].plot(history["epoch"], history["train_loss"], label=tag + (" (selected)" if tag == best else ""), **style)
         axes[1].plot(history["epoch"], history["val_loss"], **style)
+        if "step" in history:
+            # a point that averages fewer steps than the others (the epoch cap ends the last window
+            # early) is noisier, not worse: drawn hollow, so that its jump does not read as divergence
+            window = np.diff(history["step"].to_numpy(), prepend=0)
+            short = window < np.median(window)
+            if short.any():
+                axes[0].plot(history["epoch"][short], history["train_loss"][short], "o", ms=5, mfc="white", mec=line.get_color(),
+                             ls="none", label=None if short_said else "mean of fewer steps (noisier)")
+                short_said = True
     axes[1].plot([kept.epoch], [kept.val_loss], "k*", ms=10, label=f"kept: epoch {kept.epoch:.2f} (best {rule})", zorder=5)
     axes[0].set_title("training loss (uncertainty-weighted)")
     axes[1].set_title("validation loss (sampled, sum of head KLs)")
