@@ -125,9 +125,9 @@ def write_scaling(paths: list[Path], out: Path = SCALING_CSV) -> tuple[pd.DataFr
 
 
 def scaling_figure(table: pd.DataFrame) -> Figure:
-    """Test TPR (solid) and train TPR (dotted) at beta = none against the distinct training
-    sequences, one panel per model, one colour per (sizes, patience, learning rate, split),
-    the paper's test TPR dashed (at its own scale, M = 2,627,664)."""
+    """Test TPR (filled markers, solid) and train TPR (hollow, dotted) at beta = none against the
+    distinct training sequences, one panel per model, one colour per (sizes, patience, learning
+    rate, split), the paper's test TPR dashed (at its own scale, M = 2,627,664)."""
     from .paper import paper_table1
 
     reference = paper_table1()
@@ -144,7 +144,7 @@ def scaling_figure(table: pd.DataFrame) -> Figure:
             label = f"{key[0]} sizes, patience {key[1]}, lr {key[2]:g}" + ("" if key[3] == "pairs" else " (headline split)")
             marker = "o" if key[3] == "pairs" else "D"
             ax.plot(group["train sequences"], group["test TPR none"], marker=marker, color=colours[key], label=label)
-            ax.plot(group["train sequences"], group["train TPR none"], marker=marker, ls=":", color=colours[key], alpha=0.7)
+            ax.plot(group["train sequences"], group["train TPR none"], marker=marker, ls=":", color=colours[key], mfc="white")
         if model in paper.index:
             ax.axhline(paper[model], color="black", ls="--", lw=1, label="the paper's test TPR (its scale)")
         ax.set_xscale("log", base=2)
@@ -155,14 +155,17 @@ def scaling_figure(table: pd.DataFrame) -> Figure:
         ax.set_xlabel("distinct training sequences")
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("TPR at β = ∅ (solid: test, dotted: train)")
+    axes[0, 0].set_ylabel("TPR at β = ∅ (filled, solid: test;\nhollow, dotted: train)")
     handles, labels = [], []
     for ax in axes[0]:  # every setting once, and the paper's line
         for handle, label in zip(*ax.get_legend_handles_labels()):
             if label not in labels:
                 handles.append(handle)
                 labels.append(label)
-    fig.legend(handles, labels, loc="lower center", ncol=min(4, len(labels)), bbox_to_anchor=(0.5, 0.0))
-    fig.tight_layout(rect=(0, 0.06 + 0.04 * (len(labels) > 4), 1, 1))
+    columns_in_legend = min(3, len(labels))
+    legend_inches = 0.25 * int(np.ceil(len(labels) / columns_in_legend)) + 0.2  # its rows, below the axis labels
+    fig.set_figheight(fig.get_figheight() + legend_inches)
+    fig.legend(handles, labels, loc="lower center", ncol=columns_in_legend, bbox_to_anchor=(0.5, 0.0))
+    fig.tight_layout(rect=(0, legend_inches / fig.get_figheight(), 1, 1))
     return fig
 
