@@ -111,17 +111,18 @@ class Drawings:
         height = storyboard_height(shown)  # the taller plan sets one height and scale for all
         return [_svg(storyboard_figure([t], [title], height)) for t, title in zip(shown, titles)]
 
-    def prepare(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> None:
-        """Start drawing these storyboards (one SVG per trajectory) for a later :meth:`storyboards`."""
+    def prepare(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> tuple:
+        """Start drawing these storyboards (one SVG per trajectory) for a later :meth:`storyboards`;
+        returns the drawing's key."""
         key = (tuple(int(i) for i in ids), tuple(titles))
         if key not in self._ahead:
             self._ahead[key] = self._worker.submit(self._storyboards, *key)
+        return key
 
     def storyboards(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> list[bytes]:
         """Storyboards at one height and scale (the taller plan sets it), one SVG each; waits for
         them if :meth:`prepare` started them, and re-raises a drawing's error."""
-        self.prepare(ids, titles)
-        return self._ahead.pop((tuple(int(i) for i in ids), tuple(titles))).result()
+        return self._ahead.pop(self.prepare(ids, titles)).result()
 
     def figure(self, make: Callable) -> bytes:
         """The figure ``make()`` returns, drawn on the worker thread, as SVG."""
