@@ -100,3 +100,16 @@ def test_the_scaling_study_is_rendered_from_its_committed_csv_where_data_are_abs
     assert list(table.config) == ["scaling_x"]  # a committed row of a config no longer in the study is dropped
     assert out.with_suffix(".png").is_file() and out.with_suffix(".pdf").is_file()
     assert len(scaling_figure(committed).axes) == 1
+
+
+def test_a_scaling_point_trained_to_fewer_epochs_than_its_line_is_labelled_with_its_cap():
+    import pandas as pd
+
+    from prefstudy.evaluation.scaling import COLUMNS, scaling_figure
+
+    rows = [{"config": f"scaling_{m}", "model": "distribution_none", "split": "pairs", "M": m, "sizes": "paper",
+             "patience": 200, "max_epochs": cap, "learning_rate": 0.001, "train sequences": m // 27, "test TPR none": 0.5,
+             "train TPR none": 0.6} for m, cap in ((30000, 20.0), (120000, 20.0), (480000, 6.0))]
+    figure = scaling_figure(pd.DataFrame(rows).reindex(columns=COLUMNS))
+    labels = [text.get_text() for text in figure.axes[0].texts]
+    assert labels == ["≤ 6 epochs"]  # only the budgeted point, not the two trained to the line's cap

@@ -127,7 +127,8 @@ def write_scaling(paths: list[Path], out: Path = SCALING_CSV) -> tuple[pd.DataFr
 def scaling_figure(table: pd.DataFrame) -> Figure:
     """Test TPR (filled markers, solid) and train TPR (hollow, dotted) at beta = none against the
     distinct training sequences, one panel per model, one colour per (sizes, patience, learning
-    rate, split), the paper's test TPR dashed (at its own scale, M = 2,627,664)."""
+    rate, split), the paper's test TPR dashed (at its own scale, M = 2,627,664); a point trained
+    to fewer epochs than the rest of its line is labelled with its cap."""
     from .paper import paper_table1
 
     reference = paper_table1()
@@ -145,6 +146,10 @@ def scaling_figure(table: pd.DataFrame) -> Figure:
             marker = "o" if key[3] == "pairs" else "D"
             ax.plot(group["train sequences"], group["test TPR none"], marker=marker, color=colours[key], label=label)
             ax.plot(group["train sequences"], group["train TPR none"], marker=marker, ls=":", color=colours[key], mfc="white")
+            capped = group[group.max_epochs < group.max_epochs.max()]  # a compute budget, said beside the point
+            for x, y, cap in zip(capped["train sequences"], capped["test TPR none"], capped.max_epochs):
+                ax.annotate(f"≤ {cap:g} epochs", (x, y), xytext=(0, 8), textcoords="offset points", ha="center",
+                            fontsize=8, color=colours[key])
         if model in paper.index:
             ax.axhline(paper[model], color="black", ls="--", lw=1, label="the paper's test TPR (its scale)")
         ax.set_xscale("log", base=2)
