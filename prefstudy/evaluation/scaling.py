@@ -148,8 +148,8 @@ def scaling_figure(table: pd.DataFrame) -> Figure:
             ax.plot(group["train sequences"], group["train TPR none"], marker=marker, ls=":", color=colours[key], mfc="white")
             capped = group[group.max_epochs < group.max_epochs.max()]  # a compute budget, said beside the point
             for x, y, cap in zip(capped["train sequences"], capped["test TPR none"], capped.max_epochs):
-                ax.annotate(f"≤ {cap:g} epochs", (x, y), xytext=(0, 8), textcoords="offset points", ha="center",
-                            fontsize=8, color=colours[key])
+                ax.annotate(f"≤ {cap:g} epochs", (x, y), xytext=(-6, -6), textcoords="offset points", ha="right",
+                            va="top", fontsize=8.5, color=colours[key])  # below left: the last point sits at the edge, lines above
         if model in paper.index:
             ax.axhline(paper[model], color="black", ls="--", lw=1, label="the paper's test TPR (its scale)")
         ax.set_xscale("log", base=2)
