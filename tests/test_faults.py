@@ -20,7 +20,7 @@ from prefstudy.chain.runner import RUNS_ROOT, RunLock
 from prefstudy.chain.stages import is_fresh
 from prefstudy.core.artifacts import read_manifest
 from prefstudy.core.config import load_config
-from prefstudy.planning.planner import PlannerResult, _result_from_json, _result_to_json
+from prefstudy.planning.planner import SymKPlanner, _payload_hash, cache_path, solve_all
 from tests.conftest import ROOT, run_chain
 
 SMOKE = ROOT / "configs/smoke.yaml"
@@ -172,14 +172,103 @@ def test_damaged_artifacts_give_one_line_naming_the_file(chain):
     assert not is_fresh(load_config(SMOKE), "04_targets_and_baselines")
 
 
-def test_an_edited_planner_cache_entry_is_not_trusted():
-    result = PlannerResult("p", ((("nav", ("a", "robot_0")),),), (3,))
-    text = _result_to_json(result)
-    assert _result_from_json(text, "p") == result
-    edited = json.loads(text)
-    edited["costs"] = [2]
-    with pytest.raises(KeyError):
-        _result_from_json(json.dumps(edited), "p")
+class CountingSymK(SymKPlanner):
+    """SymK, counting the problems it is asked to plan (a cache hit asks nothing)."""
+
+    def __init__(self, version: str | None = None) -> None:
+        self.solved: list[str] = []
+        self._version = version
+
+    @property
+    def version(self) -> str:
+        return self._version or super().version
+
+    def solve(self, task, k, timeout_s):
+        self.solved.append(task.label)
+        return super().solve(task, k, timeout_s)
+
+
+def _tiny_tasks(config):
+    from prefstudy.planning.compile import planning_task, study_episodes
+    from prefstudy.planning.preferences import preference_space
+
+    space = preference_space(config)
+    return [planning_task(e, space, p, config.planner) for e in study_episodes(config) for p in range(-1, space.size)]
+
+
+def _resign(path, data) -> None:
+    """Write an edited entry with its own hash recomputed by the planner module (self-consistent)."""
+    data["sha256"] = _payload_hash(data)
+    path.write_text(json.dumps(data))
+
+
+def test_an_edited_planner_cache_entry_is_not_trusted(tiny_config, tmp_path):
+    """Entries edited and re-signed (the issue's plans[1] := plans[0]), copied from another
+    problem's file, or made by another planner version are planned again and rewritten."""
+    tasks = _tiny_tasks(tiny_config)
+    k, timeout = tiny_config.planner.top_k, tiny_config.planner.timeout_s
+    cache = tmp_path / "cache"
+    first = CountingSymK()
+    want = solve_all(tasks, first, k, timeout, 2, cache)
+    assert len(first.solved) == len(tasks) and all(len(r.plans) == k for r in want)
+    paths = [cache_path(cache, t, k, first) for t in tasks]
+    entries = [p.read_bytes() for p in paths]
+    again = CountingSymK()
+    assert solve_all(tasks, again, k, timeout, 2, cache) == want and again.solved == []  # trusted as written
+
+    data = json.loads(entries[1])
+    data["plans"][1], data["costs"][1] = data["plans"][0], data["costs"][0]
+    _resign(paths[1], data)
+    paths[2].write_bytes(entries[0])  # another problem's entry, self-consistent
+    replanned = CountingSymK()
+    assert solve_all(tasks, replanned, k, timeout, 2, cache) == want
+    assert sorted(replanned.solved) == sorted([tasks[1].label, tasks[2].label])
+    assert [p.read_bytes() for p in paths] == entries  # rewritten as the planner gives them
+
+    newer = CountingSymK(version="symk, a later adapter")
+    assert solve_all(tasks, newer, k, timeout, 2, cache) == want and len(newer.solved) == len(tasks)
+
+
+def test_a_cache_entry_that_fails_the_plan_check_is_discarded_and_planned_again(tiny_config, tmp_path, monkeypatch):
+    from prefstudy.planning import planner as planner_module
+    from prefstudy.planning.pool import plan_pool, save_pool
+
+    tasks = _tiny_tasks(tiny_config)
+    cache = tmp_path / "cache"
+    save_pool(tmp_path / "want.json", plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False))
+    path = cache_path(cache, tasks[1], tiny_config.planner.top_k, SymKPlanner())
+    entry = path.read_bytes()
+    data = json.loads(entry)
+    pick = next(i for i, (name, _) in enumerate(data["plans"][0]) if name == "pick")
+    data["plans"][0] = data["plans"][0][: pick - 2] + data["plans"][0][pick:]  # walks to nothing, picks from afar
+    _resign(path, data)
+    counting = CountingSymK()
+    monkeypatch.setitem(planner_module.PLANNERS, "symk", lambda: counting)
+    said: list[str] = []
+    for _ in range(2):  # the second run finds the entry planned again, and says nothing
+        save_pool(tmp_path / "got.json", plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False, say=said.append))
+    assert (tmp_path / "got.json").read_bytes() == (tmp_path / "want.json").read_bytes()
+    assert counting.solved == [tasks[1].label] and path.read_bytes() == entry
+    assert len(said) == 1 and said[0].startswith(f"{path}: its cached plans fail the plan check (")
+    assert "discarded, planning it again" in said[0]
+
+
+def test_planner_temp_folders_of_dead_processes_are_removed_on_the_next_run(tiny_config, tmp_path, monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    leftover = tmp_path / f"prefstudy-symk-{dead.pid}-x1y2"  # as a planner killed mid-run leaves it
+    (leftover / "output.sas").parent.mkdir()
+    (leftover / "output.sas").write_text("begin_version")
+    running = tmp_path / f"prefstudy-symk-{__import__('os').getpid()}-a3b4"  # a live process's: left alone
+    running.mkdir()
+    counting = CountingSymK()
+    tasks = _tiny_tasks(tiny_config)[:1]
+    assert not solve_all(tasks, counting, tiny_config.planner.top_k, tiny_config.planner.timeout_s, 1)[0].error
+    assert not leftover.exists() and running.is_dir()
+    assert [p.name for p in tmp_path.glob("prefstudy-symk-*")] == [running.name]  # the run's own folders are gone too
 
 
 def interruptible() -> None:

@@ -8,7 +8,8 @@ from prefstudy.core.errors import PlanningError
 from prefstudy.planning.compile import planning_task, study_episodes
 from prefstudy.planning.features import trajectory_features
 from prefstudy.planning.kitchen import Episode, habitat_solution
-from prefstudy.planning.planner import SymKPlanner, _payload_hash, parse_plan, solve_all, task_hash
+from prefstudy.planning.plan_check import check_compiled_plans
+from prefstudy.planning.planner import PlannerResult, SymKPlanner, parse_plan, solve_all
 from prefstudy.planning.pool import assemble_pool, load_pool, plan_pool, save_pool
 from prefstudy.planning.preferences import preference_space
 from prefstudy.planning.trajectory import (
@@ -95,18 +96,15 @@ def test_pool_is_deterministic_distinct_and_valid(tiny_config, tmp_path):
         assert costs[t, p] == pytest.approx(costs[:, p].min())
 
 
-def _edit_first_cached_plan(config, tmp_path, edit):
-    """Plan the tiny config into a cache, apply ``edit`` to task ep00/p00's first plan (a list of
-    [name, args]) and re-sign the entry, as a bug in the planner's own output would write it."""
+def _edit_first_plan(config, edit):
+    """Plan the tiny config and apply ``edit`` to task ep00/p00's first plan (a list of
+    [name, args]), as a bug in the planner's own output would give it."""
     tasks = tasks_for(config)
-    cache = tmp_path / "cache"
-    plan_pool(tasks, config, cache_dir=cache, show_progress=False)
-    path = cache / f"{task_hash(tasks[1], config.planner.top_k, 'symk')}.json"
-    data = json.loads(path.read_text())
-    data["plans"][0] = edit(data["plans"][0])
-    data["sha256"] = _payload_hash(data)
-    path.write_text(json.dumps(data))
-    return tasks, cache
+    results = solve_all(tasks, SymKPlanner(), config.planner.top_k, config.planner.timeout_s, 2)
+    first = edit([[name, list(args)] for name, args in results[1].plans[0]])
+    plans = (tuple((name, tuple(args)) for name, args in first), *results[1].plans[1:])
+    results[1] = PlannerResult(results[1].label, plans, results[1].costs)
+    return tasks, results
 
 
 def _drop_the_navigation_and_the_opening(plan):
@@ -120,10 +118,11 @@ def _flip_the_last_soft_goal(plan):
     return plan
 
 
-def test_corrupted_cached_plan_names_episode_plan_and_step(tiny_config, tmp_path):
-    tasks, cache = _edit_first_cached_plan(tiny_config, tmp_path, _drop_the_navigation_and_the_opening)
+def test_a_corrupted_plan_names_episode_plan_and_step(tiny_config):
+    """(A cache entry that fails this check is discarded and planned again: tests/test_faults.py.)"""
+    tasks, results = _edit_first_plan(tiny_config, _drop_the_navigation_and_the_opening)
     with pytest.raises(PlanningError, match=r"episode ep00, ep00/p00 plan 1, step \d+ pick"):
-        plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
+        check_compiled_plans(tasks, results, tiny_config)
 
 
 def test_planner_failure_is_reported_after_the_rest_ran(tiny_config, tmp_path):
@@ -255,8 +254,8 @@ def test_compiled_plans_pass_and_each_corruption_is_rejected(write_config):
     assert len(rejected) == 9
 
 
-def test_plan_pool_refuses_a_compiled_plan_whose_bookkeeping_is_wrong(tiny_config, tmp_path):
-    """A cached plan whose last soft goal is collected where it was forgone (or the reverse)."""
-    tasks, cache = _edit_first_cached_plan(tiny_config, tmp_path, _flip_the_last_soft_goal)
+def test_the_plan_check_refuses_a_compiled_plan_whose_bookkeeping_is_wrong(tiny_config):
+    """A plan whose last soft goal is collected where it was forgone (or the reverse)."""
+    tasks, results = _edit_first_plan(tiny_config, _flip_the_last_soft_goal)
     with pytest.raises(PlanningError, match="ep00/p00 plan 1"):
-        plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
+        check_compiled_plans(tasks, results, tiny_config)

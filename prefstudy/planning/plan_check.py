@@ -121,12 +121,21 @@ def check_compiled_plans(tasks: list[PlanningTask], results: list[PlannerResult]
     Raises:
         PlanningError: naming the first task and plan that fails a check.
     """
+    checked, failures = compiled_plan_failures(tasks, results, config, cache_dir)
+    if failures:
+        raise PlanningError(failures[min(failures)])
+    return checked
+
+
+def compiled_plan_failures(tasks: list[PlanningTask], results: list[PlannerResult], config: StudyConfig,
+                           cache_dir: Path | None = None) -> tuple[int, dict[int, str]]:
+    """The plans checked, and per task index whose plans fail a check, the check's one line."""
     from .preferences import preference_space
 
     space = preference_space(config)
     todo = []
     checked = 0
-    for task, result in zip(tasks, results):
+    for index, (task, result) in enumerate(zip(tasks, results)):
         if task.preference < 0:
             continue
         key = _verdict_key(task, result, config.planner.top_k, config.planner)
@@ -134,15 +143,21 @@ def check_compiled_plans(tasks: list[PlanningTask], results: list[PlannerResult]
         if verdict is not None and verdict.exists():
             checked += len(result.plans)
             continue
-        todo.append((task, result, soft_goals(task.episode, space, task.preference, config.planner), verdict))
+        todo.append((index, task, result, soft_goals(task.episode, space, task.preference, config.planner), verdict))
+    failures: dict[int, str] = {}
     if not todo:
-        return checked
+        return checked, failures
     # spawn: the workers start clean (a notebook kernel's threads make fork unsafe)
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=max(1, min(config.planner.workers, len(todo))), mp_context=context) as pool:
-        futures = [(pool.submit(_check_task, task, result, goals, config.planner), verdict) for task, result, goals, verdict in todo]
-        for future, verdict in futures:
-            checked += future.result()  # re-raises the worker's PlanningError
+        futures = [(index, pool.submit(_check_task, task, result, goals, config.planner), verdict)
+                   for index, task, result, goals, verdict in todo]
+        for index, future, verdict in futures:
+            try:
+                checked += future.result()
+            except PlanningError as error:  # the worker's, naming the task, plan and step
+                failures[index] = str(error)
+                continue
             if verdict is not None:
                 atomic_write_text(verdict, "valid\n")
-    return checked
+    return checked, failures

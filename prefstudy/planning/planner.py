@@ -5,14 +5,24 @@ unified-planning's AnytimePlanner would add about 20 ms a plan. Another planner 
 example) plugs in by implementing :class:`Planner`; only tested adapters ship.
 
 Results are cached on disk by a hash of the compiled PDDL, ``k`` and the planner, so an
-interrupted pool resumes where it stopped.
+interrupted pool resumes where it stopped. An entry records the compiled problem's hash and the
+planner's version it was made for, and is verified against both when read (and for plans a
+top-k planner cannot give: repeated plans, costs out of order): an entry copied from another
+problem, made by another planner version, or edited and re-signed is planned again.
+
+Each planner run works in a temporary folder named after its process
+(``prefstudy-symk-<pid>-*``); the folders of processes that no longer run (a kernel killed
+mid-plan) are removed by the next :func:`solve_all`.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
+import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -46,6 +56,7 @@ class PlannerResult:
 
 class Planner(Protocol):
     name: str
+    version: str  # what produced a cached entry: another version's entries are planned again
 
     def solve(self, task: PlanningTask, k: int, timeout_s: float) -> PlannerResult: ...
 
@@ -90,6 +101,10 @@ class SymKPlanner:
     name = "symk"
     max_plans = 4096
 
+    @property
+    def version(self) -> str:
+        return symk_version()
+
     def solve(self, task: PlanningTask, k: int, timeout_s: float) -> PlannerResult:
         wanted = 8 * k + 8  # enumerating extra plans is cheap next to the search itself
         while True:
@@ -107,7 +122,7 @@ class SymKPlanner:
 
     def _run(self, task: PlanningTask, k: int, timeout_s: float) -> PlannerResult:
         search = f"symk_bd(simple=true,plan_selection=top_k(num_plans={k}))"
-        with tempfile.TemporaryDirectory(prefix="prefstudy-symk-") as tmp:
+        with tempfile.TemporaryDirectory(prefix=f"{TEMP_PREFIX}{os.getpid()}-") as tmp:
             folder = Path(tmp)
             (folder / "domain.pddl").write_text(task.domain)
             (folder / "problem.pddl").write_text(task.problem)
@@ -139,6 +154,54 @@ class SymKPlanner:
 
 
 PLANNERS: dict[str, Callable[[], Planner]] = {"symk": SymKPlanner}
+TEMP_PREFIX = "prefstudy-symk-"
+# bump when SymKPlanner's own handling of SymK's plans changes (the canonical k plans)
+ADAPTER_VERSION = "2"
+STALE_LEGACY_TEMP_S = 3600.0  # a temp folder of the old unnamed form, untouched this long, is a leftover
+
+
+@functools.cache
+def symk_version() -> str:
+    """The SymK adapter's version: the installed ``up-symk`` distribution and the adapter's own."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        installed = version("up-symk")
+    except PackageNotFoundError:
+        installed = "unknown"
+    return f"up-symk {installed}, adapter {ADAPTER_VERSION}"
+
+
+def _pid_alive(pid: int) -> bool:
+    import psutil
+
+    try:
+        return psutil.Process(pid).status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False
+
+
+def remove_stale_temp_folders(root: Path | None = None) -> list[Path]:
+    """Remove the planner temp folders (``prefstudy-symk-<pid>-*``) of processes that no
+    longer run, so that a planner killed mid-run (``kill -9``, the OOM killer) leaves nothing
+    behind after the next run; folders of running processes are left alone. Returns those removed."""
+    import time
+
+    root = Path(tempfile.gettempdir() if root is None else root)
+    removed = []
+    for folder in root.glob(f"{TEMP_PREFIX}*"):
+        match = re.fullmatch(rf"{re.escape(TEMP_PREFIX)}(\d+)-.*", folder.name)
+        try:
+            if match is not None:
+                stale = not _pid_alive(int(match.group(1)))
+            else:  # made before the folders carried their process's id
+                stale = time.time() - folder.stat().st_mtime > STALE_LEGACY_TEMP_S
+        except OSError:
+            continue
+        if stale and folder.is_dir():
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+    return removed
 
 
 def task_hash(task: PlanningTask, k: int, planner: str) -> str:
@@ -149,26 +212,47 @@ def task_hash(task: PlanningTask, k: int, planner: str) -> str:
     return digest.hexdigest()[:24]
 
 
+CACHE_FORMAT = 2  # entries carry the problem's hash and the planner's version
+
+
 def _payload_hash(data: dict) -> str:
-    return hashlib.sha256(json.dumps({k: data[k] for k in ("costs", "plans")}, sort_keys=True).encode()).hexdigest()
+    keys = ("format", "task", "planner", "k", "costs", "plans")
+    return hashlib.sha256(json.dumps({key: data.get(key) for key in keys}, sort_keys=True).encode()).hexdigest()
 
 
-def _result_to_json(result: PlannerResult) -> str:
-    data = {"label": result.label, "costs": list(result.costs), "plans": [[[n, list(a)] for n, a in plan] for plan in result.plans]}
+def _result_to_json(result: PlannerResult, task_key: str, planner_version: str, k: int) -> str:
+    data = {"format": CACHE_FORMAT, "task": task_key, "planner": planner_version, "k": k, "label": result.label,
+            "costs": list(result.costs), "plans": [[[n, list(a)] for n, a in plan] for plan in result.plans]}
     return json.dumps({**data, "sha256": _payload_hash(data)})
 
 
-def _result_from_json(text: str, label: str) -> PlannerResult:
-    """A cached result; an entry whose plans or costs do not match its own hash is damaged.
+def _result_from_json(text: str, label: str, task_key: str, planner_version: str, k: int) -> PlannerResult:
+    """A cached result, verified against the problem and planner it is read for.
 
     Raises:
-        KeyError: for a damaged or edited entry (the caller plans it again).
+        KeyError: naming the first check the entry fails (the caller plans it again): its own
+            hash, the compiled problem's hash, the planner's version, ``k``, or plans a top-k
+            planner cannot give (more than k, repeated, costs out of order).
     """
     data = json.loads(text)
-    if data.get("sha256") != _payload_hash(data):
-        raise KeyError("sha256")
+    for key, wanted in (("format", CACHE_FORMAT), ("sha256", _payload_hash(data)), ("task", task_key),
+                        ("planner", planner_version), ("k", k)):
+        if data.get(key) != wanted:
+            raise KeyError(key)
     plans = tuple(tuple((n, tuple(a)) for n, a in plan) for plan in data["plans"])
-    return PlannerResult(label, plans, tuple(data["costs"]))
+    costs = tuple(int(c) for c in data["costs"])
+    if len(plans) != len(costs) or not 0 < len(plans) <= k:
+        raise KeyError("plans")
+    if len(set(plans)) != len(plans):
+        raise KeyError("plans repeat")
+    if list(costs) != sorted(costs):
+        raise KeyError("costs out of order")
+    return PlannerResult(label, plans, costs)
+
+
+def cache_path(cache_dir: Path, task: PlanningTask, k: int, planner: Planner) -> Path:
+    """Where ``task``'s entry lies in the planner cache."""
+    return cache_dir / f"{task_hash(task, k, planner.name)}.json"
 
 
 def solve_all(
@@ -185,17 +269,20 @@ def solve_all(
     Successful results are cached under ``cache_dir`` as soon as they arrive, so a failure
     or an interruption loses no plan already found. Failures are returned, not raised.
     """
+    remove_stale_temp_folders()
+    version = planner.version
 
     def one(task: PlanningTask) -> PlannerResult:
-        path = cache_dir / f"{task_hash(task, k, planner.name)}.json" if cache_dir else None
+        key = task_hash(task, k, planner.name)
+        path = cache_path(cache_dir, task, k, planner) if cache_dir else None
         if path is not None and path.exists():
             try:
-                return _result_from_json(path.read_text(), task.label)
-            except (json.JSONDecodeError, KeyError, TypeError, AttributeError):
-                pass  # a damaged or edited cache entry is simply planned again (and rewritten)
+                return _result_from_json(path.read_text(), task.label, key, version, k)
+            except (json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError):
+                pass  # a damaged, edited, foreign or outdated entry is planned again (and rewritten)
         result = planner.solve(task, k, timeout_s)
         if path is not None and result.error is None:
-            atomic_write_text(path, _result_to_json(result))
+            atomic_write_text(path, _result_to_json(result, key, version, k))
         return result
 
     results: list[PlannerResult] = []

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -24,8 +26,8 @@ from ..core.errors import PlanningError, PrefstudyError
 from .compile import PlanningTask
 from .features import trajectory_features
 from .kitchen import Episode
-from .plan_check import check_compiled_plans
-from .planner import PLANNERS, PlannerResult, solve_all
+from .plan_check import compiled_plan_failures
+from .planner import PLANNERS, PlannerResult, cache_path, solve_all
 from .preferences import PreferenceSpace
 from .trajectory import (
     Step,
@@ -73,9 +75,14 @@ def plan_pool(
     config: StudyConfig,
     cache_dir: Path | None = None,
     show_progress: bool = True,
+    say: Callable[[str], None] | None = None,
 ) -> TrajectoryPool:
     """Plan every task (stage 01's compiled problems), check every compiled plan, map back,
     de-duplicate and validate.
+
+    A cache entry whose plans fail the check is discarded and planned again, with one line
+    (``say``, default stderr) naming its file; a plan that fails again came from the planner
+    itself, and is an error (its entry is not kept).
 
     Raises:
         PlanningError: after every task has run, if any planner run failed (the summary names
@@ -91,7 +98,27 @@ def plan_pool(
     if failures:
         summary = "; ".join(f"{r.label}: {r.error}" for r in failures[:5])
         raise PlanningError(f"{len(failures)} of {len(results)} planner runs failed ({summary})")
-    checked = check_compiled_plans(tasks, results, config, cache_dir)
+    checked, failures = compiled_plan_failures(tasks, results, config, cache_dir)
+    if failures and cache_dir is not None:
+        say = say or (lambda line: print(line, file=sys.stderr, flush=True))
+        for index, problem in sorted(failures.items()):
+            path = cache_path(cache_dir, tasks[index], config.planner.top_k, planner)
+            if path.exists():
+                path.unlink()
+                say(f"{path}: its cached plans fail the plan check ({problem}); discarded, planning it again")
+        redo = sorted(failures)
+        fresh = solve_all([tasks[i] for i in redo], planner, config.planner.top_k, config.planner.timeout_s,
+                          config.planner.workers, cache_dir)
+        for i, result in zip(redo, fresh):
+            results[i] = result
+        failed = [r for r in fresh if r.error]
+        if failed:
+            raise PlanningError(f"{len(failed)} of {len(fresh)} planner runs failed ({failed[0].label}: {failed[0].error})")
+        checked, failures = compiled_plan_failures(tasks, results, config, cache_dir)
+        for index in failures:  # the planner's own output fails: keep no entry of it
+            cache_path(cache_dir, tasks[index], config.planner.top_k, planner).unlink(missing_ok=True)
+    if failures:
+        raise PlanningError(failures[min(failures)])
     return dataclasses.replace(assemble_pool(tasks, results), compiled_plans_checked=checked)
 
 
