@@ -1,5 +1,7 @@
-"""The session file and the loader (issue 15): sessions of people as a dataset split."""
+"""The session file, its one writer, the study it belongs to, and its scoring: what the page
+writes is what stage 06 reads, and nothing the page could not have written is scored."""
 
+import dataclasses
 import json
 import re
 
@@ -7,11 +9,12 @@ import numpy as np
 import pytest
 
 from prefstudy.core.errors import ArtifactError
-from prefstudy.session.files import Session, load_sessions, read_session, save_session, session_path
+from prefstudy.session.files import Session, SessionElsewhere, read_session, save_session, session_path
+from prefstudy.session.study import load_sessions
 
 
-def session(session_id, answers, complete, stated=None):
-    return Session(session_id, "default", "abc", "0.1", 10.0, "random", 0, 3, "2026-12-13T00:00:00+00:00",
+def session(session_id, answers, complete, stated=None, total=3):
+    return Session(session_id, "default", "abc", "0.1", 10.0, "random", 0, total, "2026-12-13T00:00:00+00:00",
                    [{"query": k + 1, "pair": list(pair), "answer": answer, "asked_at": "t", "answered_at": "t"}
                     for k, (pair, answer) in enumerate(answers)], complete, stated)
 
@@ -19,42 +22,86 @@ def session(session_id, answers, complete, stated=None):
 def test_a_saved_session_reads_back_whole(tmp_path):
     original = session("20261213T000000-0000000a", [((1, 2), "A"), ((3, 4), "none")], False)
     path = save_session(tmp_path, original)
-    assert path == tmp_path / "20261213T000000-0000000a.json" and json.loads(path.read_text())["format"] == 1
-    assert read_session(path) == original
+    assert path == tmp_path / "20261213T000000-0000000a.json" and json.loads(path.read_text())["format"] == 2
+    assert read_session(path) == original and original.revision == 1
 
 
-def test_the_loader_gives_a_split_of_complete_sessions_and_names_incomplete_ones(tmp_path):
+def test_a_format_1_file_still_reads_with_its_fields_renamed(tmp_path):
+    path = tmp_path / "20261213T000000-0000000f.json"
+    old = {"format": 1, **dataclasses.asdict(session(path.stem, [((1, 2), "A")], False))}
+    for key in ("revision", "mode", "page_version", "consent_sha256", "revealed_preference", "revealed_at", "finished_at"):
+        old.pop(key)
+    old["answers"][0]["shown"] = {"exact_posterior_map": 3, "model": None, "model_map": None}
+    path.write_text(json.dumps(old))
+    read = read_session(path)
+    assert read.answers[0]["robot_map"]["exact_posterior_map"] == 3 and "shown" not in read.answers[0]
+    assert read.mode == "participant" and read.revision == 0
+
+
+def test_the_loader_sorts_every_session_into_exactly_one_kind(tmp_path):
     save_session(tmp_path, session("20261213T000000-00000001", [((1, 2), "A"), ((3, 4), "B"), ((5, 6), "none")], True, 4))
     save_session(tmp_path, session("20261213T000000-00000002", [((1, 2), "B")], False))
     save_session(tmp_path, session("20261213T000000-00000003", [((7, 8), "B"), ((3, 4), "A"), ((1, 2), "A")], True))
-    sessions = load_sessions(tmp_path, 3)
-    split = sessions.split
-    assert sessions.incomplete == ("20261213T000000-00000002",) and len(sessions.sessions) == 3
-    assert split.queries.shape == (2, 3, 2) and split.example_queries().tolist()[0] == [[1, 2], [3, 4], [5, 6]]
-    assert split.choices(None).tolist() == [[0, 1, 2], [1, 0, 0]]  # A, B, none codes of prefstudy.data.users
-    assert split.example_preference.tolist() == [4, -1] and split.preferences.tolist() == [4]
-    assert len(load_sessions(tmp_path / "none_yet", 3).split) == 0
+    save_session(tmp_path, dataclasses.replace(session("20261213T000000-00000004", [((1, 2), "A"), ((3, 4), "B"), ((5, 6), "A")],
+                                                       True, 2), mode="experimenter"))
+    (tmp_path / "20261213T000000-00000005.json").write_text("{not json")
+    found = load_sessions(tmp_path)
+    assert [s.session_id[-1] for s in found.scored] == ["1"]
+    assert [s.session_id[-1] for s in found.incomplete] == ["2", "3"]  # stopped; or every answer but no stated preference
+    assert [s.session_id[-1] for s in found.experimenter] == ["4"] and len(found.refused) == 1
+    assert found.counts == {"scored": 1, "incomplete": 2, "experimenter": 1, "refused": 1}
+    assert [s.session_id[-1] for s in load_sessions(tmp_path, include_experimenter=True).scored] == ["1", "4"]
+    assert load_sessions(tmp_path / "none_yet").counts == {"scored": 0, "incomplete": 0, "experimenter": 0, "refused": 0}
 
 
 @pytest.mark.parametrize("edit, key", [
-    (lambda d: d.pop("strategy"), "'strategy'"), (lambda d: d.update(format=2), "'format'"),
+    (lambda d: d.pop("strategy"), "'strategy'"), (lambda d: d.update(format=3), "'format'"),
     (lambda d: d["answers"][0].update(answer="C"), "'answers[0]'"),
     (lambda d: d["answers"][0].update(pair=[-1, -2]), "'answers[0]'"),  # numpy would wrap these to the last trajectories
     (lambda d: d["answers"][0].update(pair=[1.0, 2]), "'answers[0]'"),
     (lambda d: d["answers"][0].update(pair=["1", "2"]), "'answers[0]'"),
     (lambda d: d.update(answers={"0": 1}), "'answers'"),
     (lambda d: d.update(assumed_beta=-10), "'assumed_beta'"),
+    (lambda d: d.update(assumed_beta=float("inf")), "'assumed_beta'"),  # 1e999 in the JSON
     (lambda d: d.update(stated_preference="x"), "'stated_preference'"),
     (lambda d: d.update(episode=-1), "'episode'"),
     (lambda d: d.update(queries_total=0), "'queries_total'"),
+    (lambda d: d.update(strategy="greedy"), "'strategy'"),
+    (lambda d: d.update(complete="yes"), "'complete'"),
+    (lambda d: d.update(complete=True), "'complete'"),  # true with 1 of 3 answers
+    (lambda d: d.update(session_id="20261213T000000-000000aa"), "'session_id'"),
+    (lambda d: d["answers"].append({**d["answers"][0], "query": 2}), "'answers[1].pair'"),  # the same pair twice
+    (lambda d: d["answers"][0].update(query=4), "'answers[0].query'"),
+    (lambda d: d.update(mode="admin"), "'mode'"),
 ])
-def test_a_damaged_session_file_names_the_file_and_the_key(tmp_path, edit, key):
+def test_a_session_the_page_could_not_have_written_names_the_file_and_the_key(tmp_path, edit, key):
     path = save_session(tmp_path, session("20261213T000000-0000000b", [((1, 2), "A")], False))
     data = json.loads(path.read_text())
     edit(data)
     path.write_text(json.dumps(data))
     with pytest.raises(ArtifactError, match=f"{path.name}: .*{re.escape(key)}"):
         read_session(path)
+    assert load_sessions(tmp_path).counts["refused"] == 1  # refused and counted, never scored
+
+
+def test_a_second_window_cannot_overwrite_the_first_and_a_finished_session_is_never_rewritten(tmp_path):
+    """Two tabs on one session: once one has saved, the other's save is refused and writes
+    nothing; after the session is finished no page writes it (the stale-tab case that replaced
+    a complete file with an incomplete one)."""
+    first = session("20261213T000000-0000000c", [((1, 2), "A")], False)
+    save_session(tmp_path, first)
+    second = read_session(session_path(tmp_path, first.session_id))  # the second tab opens ?session=
+    second.answers.append({"query": 2, "pair": [3, 4], "answer": "B", "asked_at": "t", "answered_at": "t"})
+    save_session(tmp_path, second)
+    first.answers.append({"query": 2, "pair": [5, 6], "answer": "A", "asked_at": "t", "answered_at": "t"})
+    with pytest.raises(SessionElsewhere, match="key 'revision'.*continues in another window"):
+        save_session(tmp_path, first)
+    assert read_session(session_path(tmp_path, first.session_id)).answers[1]["pair"] == [3, 4]
+    second.finished_at = "2026-12-13T00:10:00+00:00"
+    save_session(tmp_path, second)
+    with pytest.raises(SessionElsewhere, match="finished"):
+        save_session(tmp_path, second)  # not even the finishing window writes it again
+    assert read_session(session_path(tmp_path, first.session_id)).revision == 3
 
 
 def test_a_session_that_cannot_be_written_is_a_clear_error(tmp_path):
@@ -88,32 +135,71 @@ def test_a_query_session_records_one_answer_per_query_and_resumes(tmp_path):
 
 
 def test_sessions_that_do_not_belong_to_the_study_are_refused_and_listed(tmp_path, tiny_config):
-    from prefstudy.session.files import config_sha256, session_problem
+    from prefstudy.session.study import StudyPairs, session_problem, study_sha256
 
     def saved(session_id, **fields):
         original = session(session_id, [((1, 2), "A"), ((3, 4), "B"), ((5, 6), "none")], True, 4)
-        original.config_sha256 = config_sha256(tiny_config)
+        original.config_sha256 = study_sha256(tiny_config)
         for key, value in fields.items():
             setattr(original, key, value)
         return save_session(tmp_path, original)
 
+    allowed = StudyPairs({0: {(1, 2), (3, 4), (5, 6), (7, 8)}}, 27, 3, 36)
     good = saved("20261213T000000-00000010")
     other = saved("20261213T000000-00000011", config_sha256="f" * 64, config="paper")
     far = saved("20261213T000000-00000012", episode=99)
-    pool = saved("20261213T000000-00000013", answers=[{"pair": [1, 2], "answer": "A"}, {"pair": [3, 400], "answer": "B"},
-                                                      {"pair": [5, 6], "answer": "A"}])
-    (tmp_path / "20261213T000000-00000014.json").write_text("{not json")
-
-    def problem(found, path):
-        return session_problem(found, path, tiny_config, 36, 27)
-
-    sessions = load_sessions(tmp_path, 3, problem)
-    assert [s.session_id for s in sessions.complete] == [good.stem]  # only the study's own session is scored
-    refused = "\n".join(sessions.refused)
+    zero = saved("20261213T000000-00000013", answers=[{"query": 1, "pair": [0, 0], "answer": "A"},
+                                                      {"query": 2, "pair": [3, 4], "answer": "B"},
+                                                      {"query": 3, "pair": [5, 6], "answer": "A"}])
+    short = saved("20261213T000000-00000014", queries_total=4, complete=False)
+    stated = saved("20261213T000000-00000015", stated_preference=27)
+    found = load_sessions(tmp_path, lambda s, path: session_problem(s, path, tiny_config, allowed))
+    assert [s.session_id for s in found.scored] == [good.stem]  # only the study's own session is scored
+    refused = "\n".join(found.refused)
     assert f"{other.name}: key 'config_sha256': the session belongs to another study (paper" in refused
     assert f"{far.name}: key 'episode': 99 is not an episode of this study" in refused
-    assert f"{pool.name}: key 'answers[1].pair': [3, 400] names a trajectory the pool does not have" in refused
-    assert "20261213T000000-00000014.json: not a readable session file" in refused and len(sessions.refused) == 4
+    assert f"{zero.name}: key 'answers[0].pair': [0, 0] is not a test pair of episode 0" in refused
+    assert f"{short.name}: key 'queries_total': 4, but this study scores sessions of dataset.queries = 3" in refused
+    assert f"{stated.name}: key 'stated_preference': 27 is not a preference id" in refused and len(found.refused) == 5
+
+
+def test_a_studys_identity_is_its_science_not_its_schedule(tiny_config):
+    """Sessions survive a change of training.parallel or training.models (or any training key);
+    a change of the users' model or of the split makes them another study's."""
+    from prefstudy.session.study import study_sha256
+
+    same = study_sha256(tiny_config)
+    training = dataclasses.replace(tiny_config.training, parallel=1, models=("single_none",), hidden=64)
+    assert study_sha256(dataclasses.replace(tiny_config, training=training)) == same
+    assert study_sha256(dataclasses.replace(tiny_config, planner=dataclasses.replace(tiny_config.planner, workers=1))) == same
+    assert study_sha256(dataclasses.replace(tiny_config, users=dataclasses.replace(tiny_config.users, tau=0.2))) != same
+    assert study_sha256(dataclasses.replace(tiny_config, dataset=dataclasses.replace(tiny_config.dataset, split="pairs"))) != same
+
+
+def test_the_guess_revealed_is_the_guess_scored_whatever_the_other_sessions(tmp_path):
+    """An exactly tied posterior: the page's guess and stage 06's are one rule's, drawn from the
+    session's own id, so scoring it beside 0 to 5 other sessions never changes it."""
+    from prefstudy.data.posterior import sequence_log_posterior, session_map
+    from prefstudy.data.users import ChoiceModel
+    from prefstudy.session.study import session_guess
+
+    costs = np.zeros((6, 27))
+    costs[1, :9] = 1.0  # pair (0, 1): preferences 0-8 prefer trajectory 0, the others are indifferent
+    tied = dataclasses.replace(session("20261213T000000-0000abcd", [((0, 1), "A")], False, total=1), complete=True,
+                               assumed_beta=None)
+    choice = ChoiceModel(0.1, 1.0)
+    likelihood = choice.probabilities(costs[[0]], costs[[1]], None)
+    log_post = sequence_log_posterior(likelihood, np.array([0]))
+    assert (np.exp(log_post - log_post.max()) == 1).sum() == 9  # nine preferences exactly tied
+    page = session_map(log_post, tied.session_id)
+    assert page == session_guess(tied, costs, choice)
+    assert len({session_map(log_post, f"20261213T000000-{k:08x}") for k in range(40)}) > 3  # ties go to many, not the first
+    for others in range(6):  # the same session, scored after other sessions, is scored the same
+        folder = tmp_path / f"with_{others}"
+        for k in range(others):
+            save_session(folder, dataclasses.replace(tied, session_id=f"20261213T000000-0000000{k}", revision=0))
+        save_session(folder, dataclasses.replace(tied, revision=0))
+        assert [session_guess(s, costs, choice) for s in load_sessions(folder).incomplete if s.session_id == tied.session_id] == [page]
 
 
 def test_sides_are_counterbalanced_recorded_and_answers_kept_in_trajectory_terms(tmp_path):
@@ -165,26 +251,43 @@ def test_a_session_asking_for_more_queries_than_pairs_is_refused(tmp_path):
                      np.random.default_rng(0))
 
 
-def test_sessions_export_to_one_csv_row_per_answer(isolated, tiny_config, capsys):
-    import dataclasses
-
+def test_sessions_export_to_one_csv_row_per_answer_and_say_what_they_skipped(isolated, monkeypatch, tiny_config, capsys):
     import pandas as pd
 
-    from prefstudy.core.artifacts import atomic_save_npz, data_root, stage_dir
-    from prefstudy.session.files import config_sha256, export_sessions
+    from prefstudy.core.artifacts import data_root
+    from prefstudy.session import study
 
-    atomic_save_npz(stage_dir(tiny_config.name, "03_simulated_users") / "costs.npz", costs=np.zeros((36, 27)))
+    allowed = study.StudyPairs({0: {(k, k + 1) for k in range(20)}}, 27, tiny_config.dataset.queries, 36)
+    monkeypatch.setattr(study, "_study_checks", lambda config, folders: (
+        None, None, lambda s, path: study.session_problem(s, path, config, allowed)))
     folder = data_root() / tiny_config.name / "sessions"
     answers = [((k, k + 1), "AB"[k % 2]) for k in range(tiny_config.dataset.queries)]
-    kept = dataclasses.replace(session("20261213T000000-00000020", answers, True, 1), queries_total=len(answers),
-                               config_sha256=config_sha256(tiny_config))
+    kept = dataclasses.replace(session("20261213T000000-00000020", answers, True, 1, total=len(answers)),
+                               config_sha256=study.study_sha256(tiny_config))
     kept.answers[0]["left"] = 1
     save_session(folder, kept)
-    save_session(folder, dataclasses.replace(kept, session_id="20261213T000000-00000021", config_sha256="0" * 64))
-    rows = pd.read_csv(export_sessions(tiny_config, isolated / "all.csv"))
+    save_session(folder, dataclasses.replace(kept, session_id="20261213T000000-00000021", config_sha256="0" * 64, revision=0))
+    save_session(folder, dataclasses.replace(kept, session_id="20261213T000000-00000022", answers=kept.answers[:2],
+                                             complete=False, stated_preference=None, revision=0))
+    out, counts = study.export_sessions(tiny_config, isolated / "all.csv")
+    rows = pd.read_csv(out)
     assert rows.session.unique().tolist() == [kept.session_id] and len(rows) == len(answers)
     assert rows.loc[0, ["A", "B", "left", "answer"]].tolist() == [0, 1, 1, "A"]
+    assert counts == {"exported": 1, "skipped incomplete": 1, "skipped experimenter": 0, "skipped refused": 1}
     assert "the session belongs to another study" in capsys.readouterr().err
+    out, counts = study.export_sessions(tiny_config, isolated / "all.csv", include_incomplete=True)
+    rows = pd.read_csv(out)
+    assert counts["exported"] == 2 and rows.groupby("session").complete.first().tolist() == [True, False]
+
+
+def test_sessions_export_that_cannot_be_written_is_one_line_naming_the_file(isolated, monkeypatch, tiny_config):
+    from prefstudy.session import study
+
+    monkeypatch.setattr(study, "_study_checks", lambda config, folders: (None, None, lambda s, path: None))
+    target = isolated / "readonly" / "sessions.csv"
+    target.mkdir(parents=True)  # a folder where the file must go: unwritable even as root (as a read-only folder is)
+    with pytest.raises(ArtifactError, match=r"sessions\.csv: the export cannot be written .*give a writable file with --out"):
+        study.export_sessions(tiny_config, target)
 
 
 def test_the_model_shown_to_the_experimenter_runs_in_a_child_process(tmp_path):
@@ -240,3 +343,124 @@ def test_the_consent_text_is_the_studys_own_file_beside_its_config(tmp_path):
                              str(tmp_path / "page.ipynb")], cwd=ROOT, capture_output=True, text=True)
     assert result.returncode == 2 and "the consent text is empty" in result.stderr and "Traceback" not in result.stderr
     assert not (tmp_path / "page.ipynb").exists()
+
+
+def _query_session(tmp_path, resume=None, **extra):
+    from prefstudy.core.config import StudyConfig
+    from prefstudy.data.users import ChoiceModel
+    from prefstudy.evaluation.active import QueryPool
+    from prefstudy.session.query import QuerySession
+
+    costs = np.random.default_rng(0).normal(size=(40, 27))
+    candidates = QueryPool(np.array([[i, i + 1] for i in range(39)]), np.zeros(39, dtype=np.int64), costs)
+    kwargs = {"candidates": candidates, "choice": ChoiceModel(0.1, 1.0), "assumed_beta": 10.0, "strategy": "information_gain",
+              "episode": 0, "queries": 10, "folder": tmp_path, "rng": np.random.default_rng(0), **extra}
+    return QuerySession(StudyConfig(name="t"), resume=resume, **kwargs)
+
+
+def test_two_windows_on_one_session_keep_every_answer_of_the_one_that_goes_on(tmp_path):
+    """Tab 1 answers 3 queries; tab 2 opens ?session=<id> and answers; tab 1's next click is
+    refused (it shows "continues in another window") and the file holds tab 2's answers."""
+    first = _query_session(tmp_path)
+    first.consent()
+    for q in range(1, 4):
+        first.mark_shown()
+        assert first.answer_side(q, "left")
+    second = _query_session(tmp_path, resume=read_session(session_path(tmp_path, first.session.session_id)))
+    assert second.step == "queries" and len(second.session.answers) == 3
+    assert second.answer_side(4, "right")
+    assert not first.answer_side(4, "left") and first.elsewhere and len(first.session.answers) == 3
+    for q in range(5, 11):
+        assert second.answer_side(q, "none")
+    second.state(4)
+    assert second.reveal() == second.map_preference() == second.session.revealed_preference
+    second.finish("yes")
+    assert second.step == "finished"
+    on_disk = read_session(session_path(tmp_path, first.session.session_id))
+    assert len(on_disk.answers) == 10 and on_disk.reveal_answer == "yes" and on_disk.finished_at
+    assert [a["answer"] for a in on_disk.answers[4:]] == ["none"] * 6  # tab 2's answers, none of tab 1's fourth click
+    third = _query_session(tmp_path, resume=on_disk)
+    assert third.step == "finished"  # a finished session's link shows its end screen
+    third.finish("no")
+    assert read_session(session_path(tmp_path, first.session.session_id)).reveal_answer == "yes"  # never rewritten
+
+
+def test_asked_at_is_when_the_question_appeared_and_the_session_records_its_page(tmp_path):
+    import hashlib
+    import time
+
+    from prefstudy.session.query import page_version
+
+    page = _query_session(tmp_path, mode="experimenter", consent_sha256=hashlib.sha256(b"consent").hexdigest())
+    page.consent()
+    time.sleep(0.05)
+    page.mark_shown()
+    shown = page.asked_at
+    assert page.answer_side(1, "left")
+    saved = read_session(session_path(tmp_path, page.session.session_id))
+    assert saved.answers[0]["asked_at"] == shown > saved.consented_at
+    assert saved.mode == "experimenter" and saved.page_version == page_version()
+    assert saved.consent_sha256 == hashlib.sha256(b"consent").hexdigest()
+    assert set(saved.answers[0]["robot_map"]) == {"exact_posterior_map", "model", "model_map"}
+
+
+class _Sketches:
+    """Drawings for a page without matplotlib: a tiny SVG naming what it shows."""
+
+    def prepare(self, ids, titles):
+        return tuple(ids), tuple(titles)
+
+    def storyboards(self, ids, titles):
+        return [f"<svg>{t} {title}</svg>".encode() for t, title in zip(ids, titles)]
+
+    def figure(self, make):
+        return b"<svg/>"
+
+
+def test_the_page_flow_without_a_browser(tmp_path):
+    """QueryPage's screens and actions, driven as a participant would: one screen visible at a
+    time, a repeat click ignored, Save only with every answer, the reveal the session's guess,
+    and a second window that has lost the session shows so."""
+    from types import SimpleNamespace
+
+    from prefstudy.core.config import StudyConfig
+    from prefstudy.planning.preferences import preference_space
+    from prefstudy.session import page as page_module
+
+    space = preference_space(StudyConfig(name="t"))  # the 27 preferences of _query_session's costs
+    pool = SimpleNamespace(optimal=[list(range(space.size))])
+    session = _query_session(tmp_path)
+    page = page_module.QueryPage(session, pool, space, drawings=_Sketches())
+
+    def visible():
+        return [name for name, box in page.screens.items() if box.layout.display != "none"]
+
+    assert visible() == ["consent"]
+    page.agree()
+    assert visible() == ["instructions"] and b"Example A" in bytes(page.example[0].value)
+    page.start()
+    assert visible() == ["query"] and session.asked_at is not None
+    page.click("left")
+    assert len(session.session.answers) == 0  # within REPEAT_CLICK_S of the question appearing: a repeat
+    page._shown_at -= page_module.REPEAT_CLICK_S
+    page.click("left")
+    assert len(session.session.answers) == 1 and "Question 2 of 10" in page.header.value
+    for _ in range(9):
+        page._shown_at -= page_module.REPEAT_CLICK_S
+        page.click("none")
+    assert visible() == ["state"] and page.save_button.disabled
+    page.save_state([None] * len(space.sub_preferences))
+    assert session.session.stated_preference is None
+    for radio in page.radios:
+        assert page.save_button.disabled
+        radio.value = radio.options[0][1]
+    assert not page.save_button.disabled  # enabled once every question is answered
+    page.save_state([0] * len(space.sub_preferences))
+    assert visible() == ["reveal"] and f"data-preference='{session.map_preference()}'" in page.inferred.value
+    assert read_session(session_path(tmp_path, session.session.session_id)).revealed_preference == session.map_preference()
+    other = page_module.QueryPage(_query_session(tmp_path, resume=read_session(session_path(tmp_path, session.session.session_id))),
+                                  pool, space, drawings=_Sketches())
+    other.finish("partly")
+    page.finish("yes")  # the first window lost the session to the second, which finished it
+    assert visible() == ["elsewhere"] and read_session(session_path(tmp_path, session.session.session_id)).reveal_answer == "partly"
+    assert "data-step='elsewhere'" in page.state.value

@@ -44,15 +44,19 @@ def main(argv: list[str] | None = None) -> int:
                           help="export: every complete, valid session to one CSV; page: the notebook Voila serves")
     sessions.add_argument("--config", type=Path, help="the study (export; page: its consent text is checked)")
     sessions.add_argument("--out", type=Path, help="the file to write (export: default data/<config>/sessions.csv)")
+    sessions.add_argument("--include-incomplete", action="store_true",
+                          help="export: the incomplete sessions too (column complete tells them apart)")
+    sessions.add_argument("--include-experimenter", action="store_true", help="export: the experimenter's sessions too")
     sub.add_parser("scaling", help="collect the scaling study (configs/scaling_*.yaml) into figures/scaling/")
     args = parser.parse_args(argv)
     try:
         if args.command == "sessions" and args.action == "export":
-            from ..session.files import export_sessions
+            from ..session.study import export_sessions
 
             if args.config is None:
                 raise PrefstudyError("sessions export: give the study's --config (e.g. configs/default.yaml)")
-            print(f"wrote {export_sessions(load_config(args.config), args.out)}")
+            out, counts = export_sessions(load_config(args.config), args.out, args.include_incomplete, args.include_experimenter)
+            print(f"wrote {out}: " + ", ".join(f"{n} {what}" for what, n in counts.items()))
         elif args.command == "sessions":
             from ..session.page import consent_html, write_participant_notebook
 

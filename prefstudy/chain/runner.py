@@ -25,10 +25,10 @@ from pathlib import Path
 from ..core.artifacts import DATA_ROOT_ENV, FIGURES_ROOT_ENV, PROJECT_ROOT, data_root, figures_root
 from ..core.config import load_config
 from ..core.errors import PrefstudyError
-from .children import Child, stop_children
+from .children import Child, resumed_note, stop_children
 from .pending import has_work, missing_artifacts, stale_variants
 from .publish import publish
-from .stages import STAGES, is_fresh, stale_problem
+from .stages import STAGES, stage_outcome, stale_problem
 
 RUNS_ROOT = PROJECT_ROOT / "runs"
 KERNEL_START_TRIES = 3  # a kernel that fails to start (jupyter_client's two messages below) is started again
@@ -50,6 +50,7 @@ def _select(start: str | None, stop: str | None) -> list:
 def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_s: int, extra: dict | None = None) -> None:
     """Run one notebook with papermill (cwd: the project root)."""
     import papermill
+    from nbclient.exceptions import DeadKernelError
     from papermill.exceptions import PapermillExecutionError
 
     output.parent.mkdir(parents=True, exist_ok=True)
@@ -64,6 +65,11 @@ def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_
         except PapermillExecutionError as error:
             raise PrefstudyError(
                 f"{notebook.name} failed in cell {error.exec_count}: {error.ename}: {error.evalue} (executed copy: {output})"
+            ) from None
+        except DeadKernelError:  # before RuntimeError, its base: the kernel started and then died
+            raise PrefstudyError(
+                f"{notebook.name}: the kernel died while the notebook ran (killed by a signal, or by the OOM killer "
+                f"when memory ran out); what it saved is kept, rerun to resume (executed copy: {output})"
             ) from None
         except RuntimeError as error:
             # kernels started at the same moment by several processes can race for a TCP port, or
@@ -141,9 +147,13 @@ def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cel
             time.sleep(0.1)
             for child in [c for c in running if c.process.poll() is not None]:
                 running.remove(child)
-                if child.process.returncode == 0 and is_fresh(config, spec.id, child.variant):
+                finished, notes = stage_outcome(config, spec.id, child.variant) if child.process.returncode == 0 else (False, [])
+                if finished:
                     done.append(child.label)
-                    print(f"[{spec.number}] {child.label}: done in {time.perf_counter() - child.started:.1f} s", flush=True)
+                    print(f"[{spec.number}] {child.label}: done in {time.perf_counter() - child.started:.1f} s"
+                          f"{resumed_note(child.output, child.log)}", flush=True)
+                    for note in notes:
+                        print(f"[{spec.number}] {child.label}: {note}", flush=True)
                 elif child.process.returncode == 0:
                     failed.append(missing_artifacts(config, spec))
                 else:

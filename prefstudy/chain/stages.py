@@ -17,6 +17,7 @@ from ..core.artifacts import (
     drawn_figures,
     figures_root,
     file_sha256,
+    folder_snapshot_hash,
     manifest_is_fresh,
     manifest_problem,
     read_manifest,
@@ -125,13 +126,14 @@ def upstream_hash(config: StudyConfig, spec: StageSpec) -> str | None:
 
 
 def external_hash(config: StudyConfig, spec: StageSpec) -> dict[str, str]:
-    """Per external folder of the stage: a SHA-256 over its files' names and contents (an
-    empty or missing folder hashes as no files)."""
+    """Per external folder of the stage: a SHA-256 over its ``*.json`` files' names and
+    contents (an empty or missing folder hashes as no files; the files a stage reads, so
+    that a temporary file of a write in progress is not part of it)."""
     out = {}
     for name in spec.external:
         folder = data_root() / config.name / name
-        files = sorted(p for p in folder.iterdir() if p.is_file()) if folder.is_dir() else []
-        out[name] = hashlib.sha256(json.dumps({p.name: file_sha256(p) for p in files}).encode()).hexdigest()
+        files = sorted(folder.glob("*.json")) if folder.is_dir() else []
+        out[name] = folder_snapshot_hash({p.name: file_sha256(p) for p in files if p.is_file()})
     return out
 
 
@@ -234,6 +236,31 @@ def is_fresh(config: StudyConfig, stage: str, variant: str | None = None) -> boo
     return manifest_is_fresh(config.name, _stage_key(spec, variant), input_hash(stage_inputs(config, spec, variant)))
 
 
+def stage_outcome(config: StudyConfig, stage: str, variant: str | None = None) -> tuple[bool, list[str]]:
+    """How a stage's run ended, for the runner: (finished, lines to print).
+
+    Finished means its manifest records today's inputs; for a stage that reads external folders
+    (sessions), also when only those changed while it ran: it scored the snapshot it read, and is
+    stale for the next run, which is said. The lines also count the sessions the stage refused.
+    """
+    spec = stage_spec(stage)
+    if is_fresh(config, stage, variant):
+        finished, notes = True, []
+    else:
+        manifest = read_manifest(config.name, _stage_key(spec, variant))
+        inputs = json.loads(json.dumps(stage_inputs(config, spec, variant)))  # as the manifest holds them
+        recorded = (manifest or {}).get("inputs", {})
+        finished = bool(spec.external) and manifest is not None and \
+            {k: v for k, v in recorded.items() if k != "external"} == {k: v for k, v in inputs.items() if k != "external"}
+        notes = [f"{', '.join(spec.external)} changed while it ran: it scored what it read, and reruns next time"] if finished else []
+    manifest = read_manifest(config.name, _stage_key(spec, variant)) if finished else None
+    sessions = (manifest or {}).get("summary", {}).get("sessions") or {}
+    if sessions:
+        notes.append("sessions: " + ", ".join(f"{n} {kind}" for kind, n in sessions.items())
+                     + (f" (the refused ones are listed in its notebook, runs/{config.name}/{spec.notebook})" if sessions.get("refused") else ""))
+    return finished, notes
+
+
 def stale_problem(config: StudyConfig, specs: tuple[StageSpec, ...] | list[StageSpec], config_path: str) -> str | None:
     """One line naming the first of ``specs`` whose recorded artifacts were made from other
     inputs than ``config`` now gives (a config, code or reference-data change), with the
@@ -330,9 +357,17 @@ class Stage:
         atomic_write_bytes(self.path(name), buffer.getvalue())
         return self.path(name)
 
-    def finish(self, files: list[str], summary: dict[str, Any]) -> dict[str, Any]:
+    def finish(self, files: list[str], summary: dict[str, Any], external: dict[str, str] | None = None) -> dict[str, Any]:
         """Write the manifest (after every artifact is in place), with the figures this
-        kernel drew for the config."""
+        kernel drew for the config.
+
+        Args:
+            external: per external folder, the hash of the files the stage actually read
+                (:func:`prefstudy.core.artifacts.folder_snapshot_hash` of them); a folder not given is hashed now. A
+                file saved into the folder while the stage ran then makes the stage stale.
+        """
         inputs = stage_inputs(self.config, self.spec, self.variant, self.parameters)
+        if external and "external" in inputs:
+            inputs["external"] = {**inputs["external"], **{k: v for k, v in external.items() if k in inputs["external"]}}
         mine = [f for f in drawn_figures() if f.resolve().is_relative_to((figures_root() / self.config.name).resolve())]
         return write_manifest(self.config.name, _stage_key(self.spec, self.variant), input_hash(inputs), inputs, files, summary, mine)

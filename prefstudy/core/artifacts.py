@@ -153,6 +153,12 @@ def drawn_figures() -> list[Path]:
     return [p for p in dict.fromkeys(_DRAWN) if p.resolve().is_relative_to(root) and p.is_file()]
 
 
+def folder_snapshot_hash(files: dict[str, str]) -> str:
+    """The identity of a folder's content as a stage read it: SHA-256 over its files' names
+    and SHA-256s (``{name: sha256}``, in any order)."""
+    return hashlib.sha256(json.dumps(dict(sorted(files.items()))).encode()).hexdigest()
+
+
 def figures_root() -> Path:
     """``$PREFSTUDY_FIGURES``, else the project's ``figures/``."""
     return Path(os.environ.get(FIGURES_ROOT_ENV, PROJECT_ROOT / "figures"))

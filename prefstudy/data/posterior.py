@@ -67,6 +67,11 @@ def exact_posterior(
     return post / post.sum(axis=1, keepdims=True)
 
 
+def entropy(p: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Shannon entropy in nats along ``axis`` (0 log 0 = 0)."""
+    return -(np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0)).sum(axis=axis)
+
+
 def marginals(posterior: np.ndarray, value_indices: np.ndarray, head_sizes: tuple[int, ...]) -> list[np.ndarray]:
     """Per-head marginals of a posterior over preferences.
 
@@ -94,3 +99,41 @@ def map_preference(posterior: np.ndarray, rng: np.random.Generator | None = None
         return np.argmax(posterior, axis=1)
     best = posterior >= posterior.max(axis=1, keepdims=True) * (1 - 1e-9)
     return np.argmax(best * rng.random(posterior.shape), axis=1)
+
+
+MAP_TIE_TOLERANCE = 1e-9  # relative: posteriors this close to the best are tied
+
+
+def sequence_log_posterior(likelihood: np.ndarray, codes: np.ndarray) -> np.ndarray:
+    """log P(V | S) up to a constant for one query sequence, uniform prior.
+
+    Args:
+        likelihood: shape (L, |P|, 3), P(outcome | query, preference) of the queries asked, in order.
+        codes: shape (L,), the answers (codes of :mod:`prefstudy.data.users`).
+
+    Returns:
+        Shape (|P|,).
+    """
+    picked = likelihood[np.arange(len(codes)), :, np.asarray(codes, dtype=np.int64)]  # (L, |P|)
+    return np.log(np.maximum(picked, 1e-300)).sum(axis=0) if len(codes) else np.zeros(likelihood.shape[1])
+
+
+def session_map(log_posterior: np.ndarray, key: str) -> int:
+    """The one MAP rule of a session with a person, shared by the page (what it reveals) and
+    stage 06 (what it scores): the most probable preference; preferences within
+    :data:`MAP_TIE_TOLERANCE` (relative) of it are tied, and a tie goes to a uniformly random
+    one of them, drawn from a generator seeded by ``key`` (the session id) alone. So the guess
+    depends on that session's answers and id only, never on other sessions or their order.
+
+    Args:
+        log_posterior: shape (|P|,), from :func:`sequence_log_posterior`.
+        key: the session id.
+    """
+    import hashlib
+
+    post = np.exp(log_posterior - log_posterior.max())
+    tied = np.flatnonzero(post >= 1.0 - MAP_TIE_TOLERANCE)
+    if len(tied) == 1:
+        return int(tied[0])
+    seed = int.from_bytes(hashlib.sha256(f"map:{key}".encode()).digest()[:8], "big")
+    return int(tied[np.random.default_rng(seed).integers(len(tied))])

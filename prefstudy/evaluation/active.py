@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..data.posterior import map_preference
+from ..data.posterior import entropy, map_preference
 from ..data.users import A, B, ChoiceModel, choices_from_uniforms, noise_free_choices
 
 STRATEGIES = ("random", "information_gain", "volume_removal", "disagreement")
@@ -72,10 +72,6 @@ class Sessions:
     posterior: np.ndarray
 
 
-def _entropy(p: np.ndarray, axis: int = -1) -> np.ndarray:
-    return -(np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0)).sum(axis=axis)
-
-
 def scores(strategy: str, posterior: np.ndarray, likelihood: np.ndarray, outcome_entropy: np.ndarray) -> np.ndarray:
     """Each candidate's score for each session (higher is better).
 
@@ -89,11 +85,11 @@ def scores(strategy: str, posterior: np.ndarray, likelihood: np.ndarray, outcome
     c, p, _ = likelihood.shape
     predictive = (posterior @ likelihood.transpose(1, 0, 2).reshape(p, c * 3)).reshape(len(posterior), c, 3)
     if strategy == "information_gain":
-        return _entropy(predictive) - posterior @ outcome_entropy.T
+        return entropy(predictive) - posterior @ outcome_entropy.T
     if strategy == "volume_removal":
         return (predictive * (1.0 - predictive)).sum(axis=2)
     if strategy == "disagreement":
-        return _entropy(predictive)
+        return entropy(predictive)
     raise ValueError(f"unknown strategy {strategy!r}; strategies: {', '.join(STRATEGIES)}")
 
 
@@ -125,7 +121,7 @@ def run_sessions(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strateg
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7, STRATEGIES.index(strategy)]))
     uniforms = rng.random((len(true), queries))  # the users' answer noise, drawn first from this strategy's stream
     log_lik = np.log(np.maximum(assumed, 1e-300))
-    outcome_entropy = _entropy(assumed)
+    outcome_entropy = entropy(assumed)
     asked = np.zeros((len(true), queries), np.int64)
     answers = np.zeros((len(true), queries), np.int8)
     map_pref = np.zeros((len(true), queries), np.int64)
@@ -181,7 +177,7 @@ def run_sessions_naive(pool: QueryPool, true: np.ndarray, episode: np.ndarray, s
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7, STRATEGIES.index(strategy)]))
     uniforms = rng.random((len(true), queries))
     log_lik = np.log(np.maximum(assumed, 1e-300))
-    outcome_entropy = _entropy(assumed)
+    outcome_entropy = entropy(assumed)
     asked = np.zeros((len(true), queries), np.int64)
     for s in range(len(true)):
         candidates = list(np.flatnonzero(pool.episode == episode[s]))

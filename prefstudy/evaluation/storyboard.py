@@ -10,8 +10,13 @@ in the same colours, with a legend under both.
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
+import io
+import threading
+
+import matplotlib as mpl
 import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_svg import FigureCanvasSVG
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import FancyArrowPatch, Patch, Rectangle
@@ -168,7 +173,7 @@ def legend_handles() -> list:
             Patch(facecolor="white", edgecolor="k", ls="--", label="open at the start")]
 
 
-def draw_storyboard(ax: plt.Axes, trajectory: Trajectory, title: str = "", legend: bool = True) -> None:
+def draw_storyboard(ax: Axes, trajectory: Trajectory, title: str = "", legend: bool = True) -> None:
     """Draw one storyboard into ``ax`` (its whole area): the map on the left, the words on the
     right, the legend under both (unless ``legend`` is False, for a figure that has one)."""
     ax.axis("off")
@@ -227,26 +232,74 @@ def draw_storyboard(ax: plt.Axes, trajectory: Trajectory, title: str = "", legen
     ax.set_title(title, fontsize=FONT_SIZE + 2, fontweight="bold", loc="left")
 
 
-def storyboard_figure(trajectories: list[Trajectory], titles: list[str], height: float | None = None) -> Figure:
-    """One storyboard per trajectory, two per row, every panel at the longest plan's height (or
-    ``height`` inches, to match storyboards drawn apart, as the query page's A and B are)."""
-    n = len(trajectories)
-    cols = min(n, 2)
-    rows = int(np.ceil(n / cols))
-    height = storyboard_height(trajectories) if height is None else height
-    fig = plt.figure(figsize=(PANEL_WIDTH * cols, (height + TITLE_INCHES) * rows))
+def _fill_storyboards(fig: Figure, trajectories: list[Trajectory], titles: list[str], height: float) -> None:
+    """Draw one storyboard per trajectory into ``fig`` (sized by :func:`_storyboards_size`)."""
+    cols = min(len(trajectories), 2)
     for k, (trajectory, title) in enumerate(zip(trajectories, titles)):
         row, col = divmod(k, cols)
         top = 1 - (row * (height + TITLE_INCHES) + TITLE_INCHES) / fig.get_figheight()
         ax = fig.add_axes([0.01 + col / cols, top - height / fig.get_figheight(), 1 / cols - 0.02, height / fig.get_figheight()])
         draw_storyboard(ax, trajectory, title)
+
+
+def _storyboards_size(trajectories: list[Trajectory], height: float | None) -> tuple[tuple[float, float], float]:
+    """((width, height) of the figure in inches, each panel's height in inches)."""
+    n = len(trajectories)
+    cols = min(n, 2)
+    rows = int(np.ceil(n / cols))
+    height = storyboard_height(trajectories) if height is None else height
+    return (PANEL_WIDTH * cols, (height + TITLE_INCHES) * rows), height
+
+
+def storyboard_figure(trajectories: list[Trajectory], titles: list[str], height: float | None = None) -> Figure:
+    """One storyboard per trajectory, two per row, every panel at the longest plan's height (or
+    ``height`` inches, to match storyboards drawn apart), as a pyplot figure for a notebook
+    (the query page draws with :func:`storyboard_svg`, which never touches pyplot)."""
+    import matplotlib.pyplot as plt
+
+    size, height = _storyboards_size(trajectories, height)
+    fig = plt.figure(figsize=size)
+    _fill_storyboards(fig, trajectories, titles, height)
     return fig
+
+
+# The page's drawings depend on these settings alone, not on the process's rcParams (which a
+# notebook, a style or pyplot's backend may have changed): matplotlib's defaults, text as
+# paths, and SVG ids from a fixed salt, so that the same query gives the same bytes.
+SVG_RC = {"svg.fonttype": "path", "svg.hashsalt": "prefstudy-storyboard", "figure.dpi": 100.0, "savefig.dpi": 100.0}
+_SVG_LOCK = threading.Lock()  # rcParams are process-global: one SVG drawn at a time
+
+
+def figure_svg(draw, size: tuple[float, float]) -> bytes:
+    """SVG of a figure of ``size`` inches that ``draw(fig)`` fills, made with matplotlib's object
+    API (``Figure`` and its SVG canvas, never pyplot: nothing is registered with pyplot, so a
+    kernel never displays it) under :data:`SVG_RC` alone, one at a time across threads.
+
+    The bytes are a pure function of what ``draw`` draws: the same whatever else the process
+    draws, on whatever thread."""
+    with _SVG_LOCK, mpl.rc_context():
+        mpl.rcdefaults()
+        mpl.rcParams.update(SVG_RC)
+        fig = Figure(figsize=size, dpi=SVG_RC["figure.dpi"])
+        canvas = FigureCanvasSVG(fig)
+        draw(fig)
+        buffer = io.BytesIO()
+        canvas.print_svg(buffer, metadata={"Date": None})
+    return buffer.getvalue()
+
+
+def storyboard_svg(trajectories: list[Trajectory], titles: list[str], height: float | None = None) -> bytes:
+    """:func:`storyboard_figure` as SVG bytes (text as paths), drawn by :func:`figure_svg`."""
+    size, height = _storyboards_size(trajectories, height)
+    return figure_svg(lambda fig: _fill_storyboards(fig, trajectories, titles, height), size)
 
 
 def query_figure(queries: list[tuple[Trajectory, Trajectory, str]]) -> Figure:
     """Queries as a user sees them: per row, the question, then storyboards A and B side by side."""
     height = storyboard_height([t for a, b, _ in queries for t in (a, b)])
     row_inches = height + 2 * TITLE_INCHES
+    import matplotlib.pyplot as plt
+
     fig = plt.figure(figsize=(2 * PANEL_WIDTH, row_inches * len(queries)))
     total = fig.get_figheight()
     for row, (trajectory_a, trajectory_b, question) in enumerate(queries):

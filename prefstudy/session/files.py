@@ -1,51 +1,69 @@
-"""The session file of a query session with a person, and sessions as a dataset split.
+"""The session file of a query session with a person: its format, its checks, and one writer.
 
 A session is saved atomically to ``data/<config>/sessions/<session-id>.json`` after every
-answer, so a closed or crashed page keeps every answer given; a session without all its
-queries answered is marked incomplete. :func:`load_sessions` turns a folder of them into a
-:class:`prefstudy.data.dataset.DatasetSplit`, so TPR, AOR and the posterior run on real answers
-with the code that evaluates simulated ones.
+answer, so a closed or crashed page keeps every answer given. :mod:`prefstudy.session.study`
+reads a folder of them as a study's data.
 
-File format (``"format": 1``)::
+File format (``"format": 2``; format 1 files still read, see :func:`read_session`)::
 
-    {"format": 1, "session_id": "...", "config": "default", "config_sha256": "...",
-     "package_version": "...", "assumed_beta": 10.0 | null, "strategy": "random",
-     "episode": 0, "queries_total": 10, "started_at": "ISO 8601", "complete": false,
-     "consented_at": "..." | null, "stated_preference": null | int, "stated_at": "..." | null,
-     "reveal_answer": null | "yes" | "partly" | "no",
+    {"format": 2, "session_id": "...", "revision": 7, "mode": "participant" | "experimenter",
+     "config": "default", "config_sha256": "...", "package_version": "...",
+     "page_version": "...", "consent_sha256": "...",
+     "assumed_beta": 10.0 | null, "strategy": "information_gain", "episode": 0,
+     "queries_total": 10, "started_at": "ISO 8601", "consented_at": "..." | null,
+     "complete": false, "stated_preference": null | int, "stated_at": "..." | null,
+     "revealed_preference": null | int, "revealed_at": "..." | null,
+     "reveal_answer": null | "yes" | "partly" | "no", "finished_at": "..." | null,
      "answers": [{"query": 1, "pair": [a, b], "left": a | b, "answer": "A" | "B" | "none",
                   "asked_at": "...", "answered_at": "...",
-                  "shown": {"exact_posterior_map": p, "model": "..." | null, "model_map": p | null}}]}
+                  "robot_map": {"exact_posterior_map": p, "model": "..." | null, "model_map": p | null}}]}
 
-The answers are in trajectory terms: ``pair`` is the test pool's pair (its first trajectory is
-"A"), ``left`` the one shown on the left (A is on the left in half of a session's queries, in
-an order seeded by the session id: counterbalanced, and the same when a session resumes), so an analysis never needs
-the side. ``stated_preference`` is asked before the robot shows what it inferred.
+- The answers are in trajectory terms: ``pair`` is the test pool's pair (its first trajectory
+  is "A"), ``left`` the one shown on the left, so an analysis never needs the side.
+- ``asked_at`` is when the question appeared on the participant's screen.
+- ``robot_map`` is what the robot would guess after that answer (never shown to the
+  participant); ``revealed_preference`` is the guess the page revealed at the end, by
+  :func:`prefstudy.data.posterior.session_map`, the rule stage 06 scores.
+- ``complete`` is true once every query is answered; ``stated_preference`` is asked before
+  the reveal; ``finished_at`` is set by the end screen's Finish, after which no page writes the
+  file again.
+- ``revision`` counts the saves. A page saves only over the revision it read or wrote last:
+  a second window on the same session, once the other has saved, is refused
+  (:class:`SessionElsewhere`), so one session has one writer.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
+import fcntl
 import json
+import math
+import os
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from ..core.artifacts import atomic_write_text
 from ..core.errors import ArtifactError
 from ..data.users import NONE, A, B
 
-SESSION_FORMAT = 1
+SESSION_FORMAT = 2
 ANSWER_CODES = {"A": A, "B": B, "none": NONE}
 REVEAL_ANSWERS = ("yes", "partly", "no")  # "Is this how you would want it done?"
+MODES = ("participant", "experimenter")
+STRATEGY_NAMES = ("random", "information_gain", "volume_removal", "disagreement")  # prefstudy.evaluation.active.STRATEGIES
 
 
 def now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+class SessionElsewhere(ArtifactError):
+    """The session file moved on since this window read it (another window saved), or the
+    session is finished: this window must not write it."""
 
 
 @dataclass
@@ -67,9 +85,20 @@ class Session:
     consented_at: str | None = None
     stated_at: str | None = None
     reveal_answer: str | None = None
+    revision: int = 0
+    mode: str = "participant"
+    page_version: str | None = None
+    consent_sha256: str | None = None
+    revealed_preference: int | None = None
+    revealed_at: str | None = None
+    finished_at: str | None = None
 
     def to_json(self) -> str:
         return json.dumps({"format": SESSION_FORMAT, **dataclasses.asdict(self)}, indent=1)
+
+
+OPTIONAL_KEYS = frozenset(f.name for f in dataclasses.fields(Session) if f.default is not dataclasses.MISSING
+                          or f.default_factory is not dataclasses.MISSING)
 
 
 def new_session_id(rng: np.random.Generator) -> str:
@@ -83,12 +112,53 @@ def session_path(folder: Path, session_id: str) -> Path:
     return Path(folder) / f"{session_id}.json"
 
 
+@contextmanager
+def _folder_lock(folder: Path):
+    """An exclusive lock on the sessions folder (``flock`` on the folder itself, so no lock file
+    enters the folder): a save's check of the revision and its write are one step."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _on_disk(path: Path) -> tuple[int, str | None]:
+    """(revision, finished_at) of the saved file; (0, None) when there is none."""
+    if not path.is_file():
+        return 0, None
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        raise ArtifactError(f"{path}: not a readable session file; this window does not write over it") from None
+    return int(data.get("revision", 0)), data.get("finished_at")
+
+
 def save_session(folder: Path, session: Session) -> Path:
-    """Write the session atomically; a failure is an :class:`ArtifactError` naming the file."""
+    """Write the session atomically over the revision it was read at, and count the save.
+
+    Raises:
+        SessionElsewhere: when the file is at another revision than ``session.revision`` (another
+            window saved it since) or is finished; nothing is written.
+        ArtifactError: when the folder cannot be written, naming the file.
+    """
     path = session_path(folder, session.session_id)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(path, session.to_json() + "\n")
+        with _folder_lock(path.parent):
+            revision, finished = _on_disk(path)
+            if finished is not None:
+                raise SessionElsewhere(f"{path}: key 'finished_at': the session was finished at {finished}; it is not written again")
+            if revision != session.revision:
+                raise SessionElsewhere(f"{path}: key 'revision': the file is at revision {revision}, this window read "
+                                       f"{session.revision}; the session continues in another window")
+            session.revision += 1
+            try:
+                atomic_write_text(path, session.to_json() + "\n")
+            except BaseException:
+                session.revision -= 1
+                raise
     except OSError as error:
         raise ArtifactError(f"{path}: the session cannot be saved ({error.strerror or error}); "
                             "check that the folder exists and is writable") from None
@@ -99,183 +169,97 @@ def _is_int(value) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
+def _upgrade(data: dict) -> dict:
+    """A format 1 file as format 2: ``shown`` was what ``robot_map`` now names."""
+    answers = data.get("answers", [])
+    if isinstance(answers, list):
+        answers = [{("robot_map" if k == "shown" else k): v for k, v in a.items()} if isinstance(a, dict) else a for a in answers]
+    return {**data, "format": SESSION_FORMAT, "answers": answers}
+
+
+def session_from_bytes(path: Path, content: bytes) -> Session:
+    """Parse and check one session file's bytes (see :func:`read_session`)."""
+    try:
+        data = json.loads(content)
+    except ValueError as error:
+        raise ArtifactError(f"{path}: not a readable session file ({type(error).__name__}); delete or restore it") from None
+    if not isinstance(data, dict) or data.get("format") not in (1, SESSION_FORMAT):
+        raise ArtifactError(f"{path}: key 'format': expected {SESSION_FORMAT} (or 1, read as {SESSION_FORMAT})")
+    data = _upgrade(data)
+    names = {f.name for f in dataclasses.fields(Session)}
+    missing = sorted(names - set(data) - OPTIONAL_KEYS)
+    if missing:
+        raise ArtifactError(f"{path}: missing key '{missing[0]}'")
+    problem = _field_problem(data) or _answers_problem(data)
+    if problem:
+        raise ArtifactError(f"{path}: {problem}")
+    if data["session_id"] != Path(path).stem:
+        raise ArtifactError(f"{path}: key 'session_id': {data['session_id']!r} is not the file's name; "
+                            "a session file is named by its id")
+    return Session(**{k: v for k, v in data.items() if k in names})
+
+
 def read_session(path: Path) -> Session:
-    """Read one session file and check each field's type and form.
+    """Read one session file and check every field's type and form, and what the page would
+    have written: answers numbered 1, 2, ..., no pair twice, ``complete`` exactly when every
+    query is answered, a finite positive ``assumed_beta``.
 
     Raises:
         ArtifactError: naming the file and the key that is missing or wrong.
     """
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as error:
-        raise ArtifactError(f"{path}: not a readable session file ({type(error).__name__}); delete or restore it") from None
-    if not isinstance(data, dict) or data.get("format") != SESSION_FORMAT:
-        raise ArtifactError(f"{path}: key 'format': expected {SESSION_FORMAT}")
-    names = {f.name for f in dataclasses.fields(Session)}
-    missing = sorted(names - set(data) - {"answers", "complete", "stated_preference", "consented_at", "stated_at", "reveal_answer"})
-    if missing:
-        raise ArtifactError(f"{path}: missing key '{missing[0]}'")
+        content = path.read_bytes()
+    except OSError as error:
+        raise ArtifactError(f"{path}: not a readable session file ({error.strerror or error}); delete or restore it") from None
+    return session_from_bytes(path, content)
+
+
+def _field_problem(data: dict) -> str | None:
+    for key in ("episode", "queries_total", "revision"):
+        value = data.get(key, 0)
+        low = 1 if key == "queries_total" else 0
+        if not _is_int(value) or value < low:
+            return f"key '{key}': {value!r} is not an integer >= {low}"
+    beta = data["assumed_beta"]
+    if beta is not None and (isinstance(beta, bool) or not isinstance(beta, (int, float)) or not math.isfinite(beta) or beta <= 0):
+        return f"key 'assumed_beta': {beta!r} must be a finite number > 0 or null (noise-free)"
+    if data["strategy"] not in STRATEGY_NAMES:
+        return f"key 'strategy': {data['strategy']!r} is not one of {', '.join(STRATEGY_NAMES)}"
+    if data.get("mode", "participant") not in MODES:
+        return f"key 'mode': {data['mode']!r} is not one of {', '.join(MODES)}"
+    if not isinstance(data.get("complete", False), bool):
+        return f"key 'complete': {data['complete']!r} is not true or false"
+    for key in ("stated_preference", "revealed_preference"):
+        value = data.get(key)
+        if value is not None and (not _is_int(value) or value < 0):
+            return f"key '{key}': {value!r} is not a preference id"
+    if data.get("reveal_answer") not in (None, *REVEAL_ANSWERS):
+        return f"key 'reveal_answer': {data['reveal_answer']!r} is not one of {', '.join(REVEAL_ANSWERS)} or null"
+    return None
+
+
+def _answers_problem(data: dict) -> str | None:
     answers = data.get("answers", [])
     if not isinstance(answers, list):
-        raise ArtifactError(f"{path}: key 'answers': expected a list of {{'pair': [a, b], 'answer': A, B or none}}")
+        return "key 'answers': expected a list of {'pair': [a, b], 'answer': A, B or none}"
+    seen = set()
     for k, answer in enumerate(answers):
         pair = answer.get("pair") if isinstance(answer, dict) else None
         if not isinstance(pair, list) or len(pair) != 2 or not all(_is_int(t) and t >= 0 for t in pair) \
                 or answer.get("answer") not in ANSWER_CODES:
-            raise ArtifactError(f"{path}: key 'answers[{k}]': needs 'pair' [a, b] of trajectory ids (integers >= 0) "
-                                "and 'answer' A, B or none")
+            return f"key 'answers[{k}]': needs 'pair' [a, b] of trajectory ids (integers >= 0) and 'answer' A, B or none"
         if "left" in answer and answer["left"] not in pair:
-            raise ArtifactError(f"{path}: key 'answers[{k}].left': {answer['left']!r} is not one of the pair {pair}")
-    for key in ("episode", "queries_total"):
-        if not _is_int(data[key]) or data[key] < (0 if key == "episode" else 1):
-            raise ArtifactError(f"{path}: key '{key}': {data[key]!r} is not an integer >= {0 if key == 'episode' else 1}")
-    beta = data["assumed_beta"]
-    if beta is not None and (isinstance(beta, bool) or not isinstance(beta, (int, float)) or not beta > 0):
-        raise ArtifactError(f"{path}: key 'assumed_beta': {beta!r} must be a number > 0 or null (noise-free)")
-    stated = data.get("stated_preference")
-    if stated is not None and (not _is_int(stated) or stated < 0):
-        raise ArtifactError(f"{path}: key 'stated_preference': {stated!r} is not a preference id")
-    if len(answers) > data["queries_total"]:
-        raise ArtifactError(f"{path}: key 'answers': {len(answers)} answers for 'queries_total' {data['queries_total']}")
-    if data.get("reveal_answer") not in (None, *REVEAL_ANSWERS):
-        raise ArtifactError(f"{path}: key 'reveal_answer': {data['reveal_answer']!r} is not one of {', '.join(REVEAL_ANSWERS)} or null")
-    return Session(**{k: v for k, v in data.items() if k in names})
-
-
-def config_sha256(config) -> str:
-    """The study a session belongs to: a hash of its whole config."""
-    return hashlib.sha256(repr(config).encode()).hexdigest()
-
-
-def session_problem(session: Session, path: Path, config, trajectories: int, preferences: int) -> str | None:
-    """Why a well-formed session cannot be scored in this study, in one line naming the file
-    and the field; None when it can."""
-    if session.config_sha256 != config_sha256(config):
-        return (f"{path}: key 'config_sha256': the session belongs to another study ({session.config}, "
-                f"hash {session.config_sha256[:12]}…), not to this config")
-    if session.episode >= config.episodes.count:
-        return f"{path}: key 'episode': {session.episode} is not an episode of this study (0 to {config.episodes.count - 1})"
-    for k, answer in enumerate(session.answers):
-        if max(answer["pair"]) >= trajectories:
-            return f"{path}: key 'answers[{k}].pair': {answer['pair']} names a trajectory the pool does not have (0 to {trajectories - 1})"
-    if session.stated_preference is not None and session.stated_preference >= preferences:
-        return f"{path}: key 'stated_preference': {session.stated_preference} is not a preference id (0 to {preferences - 1})"
+            return f"key 'answers[{k}].left': {answer['left']!r} is not one of the pair {pair}"
+        if "query" in answer and answer["query"] != k + 1:
+            return f"key 'answers[{k}].query': {answer['query']!r}, but it is answer {k + 1}"
+        if tuple(sorted(pair)) in seen:
+            return f"key 'answers[{k}].pair': {pair} was asked before; the page never asks a pair twice"
+        seen.add(tuple(sorted(pair)))
+    total = data["queries_total"]
+    if len(answers) > total:
+        return f"key 'answers': {len(answers)} answers for 'queries_total' {total}"
+    if data.get("complete", False) != (len(answers) == total):
+        return (f"key 'complete': {data.get('complete', False)} with {len(answers)} of {total} answers; "
+                "the page marks a session complete exactly when every query is answered")
     return None
-
-
-@dataclass(frozen=True)
-class SessionSet:
-    """A folder of sessions.
-
-    Attributes:
-        split: the complete sessions as a dataset split: ``queries`` (S, L, 2), one example per
-            session, the answers as ``choices_none`` (real answers take the noise-free slot),
-            ``example_preference`` the stated preference or -1.
-        sessions: every session read, complete or not.
-        complete: the sessions of the split, in its order.
-        incomplete: ids of the sessions that stopped before their last query.
-        refused: one line per session file that was not read: the file and the field.
-    """
-
-    split: object
-    sessions: tuple[Session, ...]
-    complete: tuple[Session, ...]
-    incomplete: tuple[str, ...]
-    refused: tuple[str, ...] = ()
-
-
-def load_sessions(folder: Path, queries: int, problem=lambda session, path: None) -> SessionSet:
-    """Every ``*.json`` session of ``folder`` that reads and that ``problem`` (a session and
-    its path -> one line or None) accepts; the complete ones with ``queries`` answers form the
-    split. The others are listed in :attr:`SessionSet.refused`, never scored."""
-    from ..data.dataset import DatasetSplit
-
-    paths = sorted(Path(folder).glob("*.json")) if Path(folder).is_dir() else []
-    accepted, refused = [], []
-    for path in paths:
-        try:
-            session = read_session(path)
-        except ArtifactError as error:
-            refused.append(str(error))
-            continue
-        why = problem(session, path)
-        if why is None:
-            accepted.append(session)
-        else:
-            refused.append(why)
-    sessions = tuple(accepted)
-    complete = [s for s in sessions if s.complete and len(s.answers) == queries]
-    pairs = np.array([[a["pair"] for a in s.answers] for s in complete], dtype=np.int64).reshape(len(complete), queries, 2)
-    choices = np.array([[ANSWER_CODES[a["answer"]] for a in s.answers] for s in complete], dtype=np.int8).reshape(len(complete), queries)
-    stated = np.array([-1 if s.stated_preference is None else s.stated_preference for s in complete], dtype=np.int64)
-    arrays = {"preferences": np.unique(stated[stated >= 0]), "queries": pairs, "example_sequence": np.arange(len(complete)),
-              "example_preference": stated, "choices_none": choices}
-    return SessionSet(DatasetSplit("sessions", arrays), sessions, tuple(complete),
-                      tuple(s.session_id for s in sessions if not s.complete), tuple(refused))
-
-
-def evaluate_sessions(config, dataset_folder: Path, folder: Path, draws: int = 1000):
-    """TPR and AOR of the exact posterior's MAP (at each session's assumed beta) on the saved
-    sessions with a stated preference, and the counts of sessions.
-
-    Returns:
-        (counts, rows): a dict of how many sessions there are, complete, incomplete and with a
-        stated preference; evaluation rows as notebook 04's (None when no session can be scored).
-    """
-    from ..core.artifacts import load_npz
-    from ..data.dataset import DatasetSplit, load_choice_model
-    from ..data.posterior import exact_posterior, map_preference
-    from ..data.targets import answer_codes
-    from ..evaluation.scoring import TestContext, evaluate
-    from ..planning.preferences import preference_space
-
-    space = preference_space(config)
-    costs = np.asarray(load_npz(Path(dataset_folder) / "costs.npz")["costs"])
-    found = load_sessions(folder, config.dataset.queries,
-                          lambda session, path: session_problem(session, path, config, costs.shape[0], space.size))
-    split = found.split
-    stated = np.asarray(split.example_preference) >= 0
-    counts = {"sessions": len(found.sessions), "complete": len(split), "incomplete": len(found.incomplete),
-              "with a stated preference": int(stated.sum()), "refused": len(found.refused)}
-    for line in found.refused:  # skipped, and said
-        print(f"refused: {line}")
-    if not stated.any():
-        return counts, None
-    choice = load_choice_model(dataset_folder)
-    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 10]))
-    predicted = np.array([map_preference(exact_posterior(np.asarray(split.queries)[[k]], np.zeros(1, np.int64),
-                                                         np.asarray(split.choices(None))[[k]], costs, s.assumed_beta, choice), rng)[0]
-                          for k, s in enumerate(found.complete)])
-    scored = DatasetSplit("sessions", {**split.arrays, "example_sequence": np.flatnonzero(stated),
-                                       "example_preference": np.asarray(split.example_preference)[stated],
-                                       "choices_none": np.asarray(split.choices(None))[stated]})
-    context = TestContext(scored, costs, answer_codes(np.asarray(split.queries), costs, choice.tau),
-                          np.zeros(space.size, bool), space, config, choice, np.zeros(0, np.int64))
-    return counts, pd.DataFrame(evaluate(context, predicted[stated], None, "exact posterior (people)", config.seed, draws))
-
-
-def export_sessions(config, out: Path | None = None) -> Path:
-    """Every complete session of the study that passes the checks of :func:`session_problem`,
-    one row per answer, to a CSV (default ``data/<config>/sessions.csv``), written atomically;
-    refused sessions are listed on stderr."""
-    import sys
-
-    from ..core.artifacts import data_root, load_npz, stage_dir
-    from ..planning.preferences import preference_space
-
-    costs = np.asarray(load_npz(stage_dir(config.name, "03_simulated_users") / "costs.npz")["costs"])
-    size = preference_space(config).size
-    found = load_sessions(data_root() / config.name / "sessions", config.dataset.queries,
-                          lambda session, path: session_problem(session, path, config, costs.shape[0], size))
-    for line in found.refused:
-        print(f"refused: {line}", file=sys.stderr)
-    rows = [{"session": s.session_id, "query": a["query"], "A": a["pair"][0], "B": a["pair"][1], "left": a.get("left"),
-             "answer": a["answer"], "asked_at": a["asked_at"], "answered_at": a["answered_at"],
-             "stated_preference": s.stated_preference, "reveal_answer": s.reveal_answer, "assumed_beta": s.assumed_beta,
-             "strategy": s.strategy, "episode": s.episode} for s in found.complete for a in s.answers]
-    out = Path(out) if out is not None else data_root() / config.name / "sessions.csv"
-    columns = ["session", "query", "A", "B", "left", "answer", "asked_at", "answered_at", "stated_preference",
-               "reveal_answer", "assumed_beta", "strategy", "episode"]
-    atomic_write_text(out, pd.DataFrame(rows, columns=columns).to_csv(index=False))
-    return out

@@ -8,26 +8,30 @@
 4. the participant's own preference, in plain questions, each with "I don't mind", none chosen
    in advance, Save enabled only when every question is answered;
 5. only then the reveal: the inferred preference in words, the robot's plan for it, and one
-   optional question ("Is this how you would want it done?").
+   optional question ("Is this how you would want it done?");
+6. the end screen, also shown for a finished session's ``?session=`` link.
 
-A participant never sees the posterior, an id or a file path; ``?experimenter=1`` adds a panel
-with the posterior's marginals, the session id, the pair shown and the session file's path.
-The page's state is mirrored in a hidden ``<span class='page-state'>`` for the browser tests.
+A second window on the same session, once the other has saved, shows "this session continues
+in another window" and writes nothing. A participant never sees the posterior, an id or a file
+path; ``?experimenter=1`` adds a side panel with the posterior's marginals, what chose the
+query, the answers with their times and the session file's path. The page's state is mirrored
+in a hidden ``<span class='page-state'>`` for the browser tests.
+
+Every screen is built once and shown by its ``display``: the page's children never change, so a
+browser that renders a screen late (a busy machine) cannot leave it behind another.
 """
 
 from __future__ import annotations
 
 import html
-import io
 import json
 import time
-from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from ..core.errors import ConfigError
+from .drawings import Drawings, marginal_svg
 from .files import REVEAL_ANSWERS, session_path
 from .query import QuerySession
 
@@ -79,56 +83,6 @@ QUESTIONS = {
 NO_PREFERENCE_VALUES = ("no_preference", "none", "either")
 
 
-def _svg(fig) -> bytes:
-    """A figure as SVG (text as paths): crisp at any size and pixel ratio, the same in every
-    browser, and about twice as fast to write as a sharp PNG."""
-    import matplotlib.pyplot as plt
-
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="svg", metadata={"Date": None})
-    plt.close(fig)
-    return buffer.getvalue()
-
-
-class Drawings:
-    """The page's drawings, made on one worker thread: matplotlib is imported and used there
-    only (it is not thread-safe), so the page's first screen does not wait for it, and the
-    page can ask for the next screen's storyboards while the participant reads this one.
-
-    Args:
-        pool: the trajectory pool the storyboards show.
-    """
-
-    def __init__(self, pool) -> None:
-        self._pool = pool
-        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="drawings")
-        self._ahead: dict[tuple, Future] = {}
-
-    def _storyboards(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> list[bytes]:
-        from ..evaluation.storyboard import storyboard_figure, storyboard_height
-
-        shown = [self._pool.trajectories[i] for i in ids]
-        height = storyboard_height(shown)  # the taller plan sets one height and scale for all
-        return [_svg(storyboard_figure([t], [title], height)) for t, title in zip(shown, titles)]
-
-    def prepare(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> tuple:
-        """Start drawing these storyboards (one SVG per trajectory) for a later :meth:`storyboards`;
-        returns the drawing's key."""
-        key = (tuple(int(i) for i in ids), tuple(titles))
-        if key not in self._ahead:
-            self._ahead[key] = self._worker.submit(self._storyboards, *key)
-        return key
-
-    def storyboards(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> list[bytes]:
-        """Storyboards at one height and scale (the taller plan sets it), one SVG each; waits for
-        them if :meth:`prepare` started them, and re-raises a drawing's error."""
-        return self._ahead.pop(self.prepare(ids, titles)).result()
-
-    def figure(self, make: Callable) -> bytes:
-        """The figure ``make()`` returns, drawn on the worker thread, as SVG."""
-        return self._worker.submit(lambda: _svg(make())).result()
-
-
 def question(sub) -> tuple[str, list[tuple[str, int]]]:
     """The plain question for one sub-preference and its options (words, value index), with
     "I don't mind" for the value that expresses no preference."""
@@ -147,183 +101,241 @@ def preference_words(space, preference: int) -> str:
     return "<br>".join(parts)
 
 
-def marginal_figure(session: QuerySession, space, model_marginals: list[np.ndarray] | None = None):
-    """Bar charts of each sub-preference's posterior marginal (and a model's, if given): for the
-    experimenter's panel only."""
-    import matplotlib.pyplot as plt
+ELSEWHERE = ("<h2>This session continues in another window</h2><p>Your answers so far are saved. Please go on in the "
+             "other window or tab where this session is open, and close this one.</p>")
+FINISHED = "<h3 class='finished'>Thank you! You can close this page now.</h3>"
+SCREENS = ("consent", "instructions", "query", "state", "reveal", "finished", "elsewhere")
+BIG_BUTTON = {"width": "220px", "height": "46px"}
+PICTURE = {"width": "49.5%", "height": "auto"}
 
-    from ..data.posterior import marginals
 
-    heads = marginals(session.posterior[None, :], space.value_indices, space.head_sizes)
-    fig, axes = plt.subplots(1, len(space.sub_preferences), figsize=(3.2 * len(space.sub_preferences), 2.2))
-    for n, (ax, sub) in enumerate(zip(np.atleast_1d(axes), space.sub_preferences)):
-        ax.barh(range(len(sub.values)), heads[n][0], color="#2e86c1", label="exact posterior")
-        if model_marginals is not None:
-            ax.scatter(model_marginals[n], range(len(sub.values)), color="k", marker="D", zorder=3, label="learned model")
-        if n == 0:
-            ax.legend(fontsize=8, loc="lower right")
-        ax.set_yticks(range(len(sub.values)), [v.replace("_", " ") for v in sub.values])
-        ax.set_xlim(0, 1)
-        ax.set_title(sub.name.replace("_", " "), fontsize=10)
-    fig.tight_layout()
-    return fig
+class QueryPage:
+    """The page for one :class:`QuerySession` (see the module's docstring): one method per screen
+    and one per action, so that its flow runs without a browser.
+
+    Args:
+        session: the participant's session.
+        pool: the trajectory pool (its storyboards). space: the preference space.
+        experimenter: show the experimenter's side panel.
+        consent: the consent screen's HTML (:func:`consent_html`).
+        drawings: what draws the storyboards (default :class:`prefstudy.session.drawings.Drawings`).
+    """
+
+    def __init__(self, session: QuerySession, pool, space, experimenter: bool = False, consent: str = CONSENT,
+                 drawings=None) -> None:
+        import ipywidgets as w
+
+        self.session, self.pool, self.space, self.experimenter = session, pool, space, experimenter
+        self.drawings = drawings if drawings is not None else Drawings(pool)
+        self.example_pair = tuple(int(t) for t in session.pairs[-1])  # an example pair of the participant's episode
+        self._shown_at = 0.0
+        self.state = w.HTML()  # hidden: the page's state for tests
+        self.message = w.HTML()
+        self.screens = {name: w.VBox(layout={"display": "none"}) for name in SCREENS}
+        self._build_consent(w, consent)
+        self._build_instructions(w)
+        self._build_query(w)
+        self._build_state(w)
+        self._build_reveal(w)
+        self.screens["finished"].children = (w.HTML(FINISHED),)
+        self.screens["elsewhere"].children = (w.HTML(ELSEWHERE),)
+        self.panel = w.VBox(layout={"display": "flex" if experimenter else "none", "width": "340px",
+                                    "min_width": "340px", "margin": "0 0 0 12px"})
+        main = w.VBox([*self.screens.values(), self.message, self.state], layout={"flex": "1 1 auto", "max_width": "1400px"})
+        self.widget = w.HBox([main, self.panel], layout={"align_items": "flex-start"})
+        self.show(session.step)
+
+    # -- building the screens (once) ------------------------------------------------------
+
+    def _build_consent(self, w, consent: str) -> None:
+        agree = w.Button(description="I agree, start", layout=BIG_BUTTON)
+        agree.on_click(lambda _button: self.agree())
+        self.screens["consent"].children = (w.HTML(consent), agree)
+
+    def _build_instructions(self, w) -> None:
+        self.example = (w.Image(format="svg+xml", layout=PICTURE), w.Image(format="svg+xml", layout=PICTURE))
+        start = w.Button(description="Start the questions", layout=BIG_BUTTON)
+        start.on_click(lambda _button: self.start())
+        self.screens["instructions"].children = (w.HTML(INSTRUCTIONS), start, w.HBox(list(self.example)))
+
+    def _build_query(self, w) -> None:
+        self.left, self.right = w.Image(format="svg+xml", layout=PICTURE), w.Image(format="svg+xml", layout=PICTURE)
+        self.header, self.status = w.HTML(), w.HTML()
+        self.buttons = {side: w.Button(description=label, layout={"width": "32%", "height": "46px"})
+                        for side, label in zip(("left", "right", "none"), ("I prefer A", "I prefer B", "No preference"))}
+        for side, button in self.buttons.items():
+            button.style.button_color = {"left": "#d6eaf8", "right": "#fdebd0", "none": "#eeeeee"}[side]
+            button.style.font_weight = "bold"
+            button.on_click(lambda _button, side=side: self.click(side))
+        self.screens["query"].children = (self.header, w.HBox([self.left, self.right], layout={"justify_content": "space-between"}),
+                                          w.HBox(list(self.buttons.values()), layout={"justify_content": "space-between"}),
+                                          self.status)
+
+    def _build_state(self, w) -> None:
+        rows = [w.HTML("<h2>Now, what do <i>you</i> prefer?</h2><p>Please answer every question; then save. "
+                       "After that, the robot will tell you what it inferred from your answers.</p>")]
+        self.radios = []
+        for sub in self.space.sub_preferences:
+            text, options = question(sub)
+            radio = w.RadioButtons(options=options, value=None, layout={"width": "auto"})
+            radio.observe(lambda _change: self._enable_save(), names="value")
+            self.radios.append(radio)
+            rows += [w.HTML(f"<p style='margin-bottom:0'><b>{html.escape(text)}</b></p>"), radio]
+        self.save_button = w.Button(description="Save my answers", disabled=True, layout=BIG_BUTTON)
+        self.save_button.on_click(lambda _button: self.save_state([r.value for r in self.radios]))
+        self.screens["state"].children = (*rows, self.save_button)
+
+    def _build_reveal(self, w) -> None:
+        self.inferred = w.HTML()
+        self.plan = w.Image(format="svg+xml", layout={"width": "60%"})
+        self.verdict = w.RadioButtons(options=[("Yes", "yes"), ("Partly", "partly"), ("No", "no")], value=None)
+        self.finish_button = w.Button(description="Finish", layout=BIG_BUTTON)
+        self.finish_button.on_click(lambda _button: self.finish(self.verdict.value))
+        self.screens["reveal"].children = (self.inferred, self.plan, w.HTML("<p><b>Is this how you would want it done?</b> (optional)</p>"),
+                                           self.verdict, self.finish_button)
+
+    # -- showing a screen ------------------------------------------------------------------
+
+    def show(self, step: str) -> None:
+        """Show the screen of ``step`` (a :attr:`QuerySession.step`, or ``elsewhere``)."""
+        step = "elsewhere" if self.session.elsewhere else step
+        {"consent": self._show_consent, "instructions": self._show_instructions, "queries": self._show_query,
+         "state": self._show_state, "reveal": self._show_reveal, "finished": self._show_finished,
+         "elsewhere": self._show_elsewhere}[step]()
+        self._render_message()
+        self._render_panel()
+
+    def _display(self, screen: str, step: str, **extra) -> None:
+        for name, box in self.screens.items():
+            box.layout.display = "flex" if name == screen else "none"
+        attributes = " ".join(f"data-{k}='{html.escape(str(v))}'" for k, v in
+                              {"step": step, "session": self.session.session.session_id, **extra}.items())
+        self.state.value = f"<span class='page-state' hidden {attributes}></span>"
+
+    def _show_consent(self) -> None:
+        self._display("consent", "consent")
+        self.drawings.prepare(self.example_pair, ("Example A", "Example B"))  # drawn while the participant reads
+        self.drawings.prepare(self.session.current_sides(), ("A", "B"))
+
+    def _show_instructions(self) -> None:
+        self.example[0].value, self.example[1].value = self.drawings.storyboards(self.example_pair, ("Example A", "Example B"))
+        self._display("instructions", "instructions")
+
+    def _show_query(self) -> None:
+        session = self.session
+        number = len(session.session.answers) + 1
+        first, second = session.current_sides()
+        self.left.value, self.right.value = self.drawings.storyboards((first, second), ("A", "B"))
+        self.header.value = (f"<div style='display:flex;justify-content:space-between;align-items:baseline'>"
+                             f"<b style='font-size:1.2em'>Which way of setting the table do you prefer?</b>"
+                             f"<span>Question {number} of {session.session.queries_total}</span></div>")
+        self.status.value = ""
+        for button in self.buttons.values():
+            button.disabled = False
+        self._display("query", "query", query=number, left=first, right=second)
+        session.mark_shown()
+        self._shown_at = time.monotonic()
+
+    def _show_state(self) -> None:
+        self._display("state", "state")
+        best = self.session.map_preference()
+        self.drawings.prepare((self.pool.optimal[self.session.session.episode][best],), ("The robot's plan for you",))
+
+    def _show_reveal(self) -> None:
+        best = self.session.reveal()
+        if self.session.elsewhere:
+            return self._show_elsewhere()
+        self.plan.value = self.drawings.storyboards((self.pool.optimal[self.session.session.episode][best],),
+                                                    ("The robot's plan for you",))[0]
+        self.inferred.value = (f"<h2>What the robot inferred from your answers</h2><p data-preference='{best}'>"
+                               f"{preference_words(self.space, best)}</p>")
+        self._display("reveal", "reveal", preference=best)
+
+    def _show_finished(self) -> None:
+        self._display("finished", "finished")
+
+    def _show_elsewhere(self) -> None:
+        self._display("elsewhere", "elsewhere")
+
+    def _render_message(self) -> None:
+        error = self.session.error
+        self.message.value = "" if not error else (
+            f"<p class='save-error' style='color:#b03a2e;font-weight:bold'>Your answer could not be saved: "
+            f"{html.escape(error)}. Please tell the experimenter.</p>")
+
+    def _render_panel(self) -> None:
+        """The experimenter's side panel: the session, what chose the query, the marginals and
+        the answers so far with their times."""
+        if not self.experimenter:
+            return
+        import ipywidgets as w
+
+        from ..data.posterior import marginals
+
+        session = self.session
+        record = session.session
+        heads = [h[0] for h in marginals(session.posterior[None, :], self.space.value_indices, self.space.head_sizes)]
+        chart = self.drawings.figure(lambda: marginal_svg(heads, self.space, session.model_marginals))
+        beta = "noise-free" if session.assumed_beta is None else f"β = {session.assumed_beta:g}"
+        chooser = "random" if session.strategy == "random" else f"{session.strategy.replace('_', ' ')} on the exact posterior ({beta})"
+        pair = "" if session.done else "<br>A: trajectory {} · B: trajectory {} · left: {}".format(*session.current_pair(),
+                                                                                                  session.current_sides()[0])
+        history = "".join(f"<tr><td>{a['query']}</td><td>{a['pair'][0]}/{a['pair'][1]}</td><td>{a['answer']}</td>"
+                          f"<td>{html.escape(a['answered_at'][11:19])}</td></tr>" for a in record.answers)
+        path = session_path(session.folder, record.session_id)
+        self.panel.children = (
+            w.HTML(f"<h4 style='margin:0'>Experimenter</h4><p class='experimenter' style='font-size:0.85em'>session "
+                   f"{record.session_id} ({record.mode})<br>query chosen by: {chooser}{pair}<br>"
+                   f"file: {html.escape(str(path))}</p>"),
+            w.Image(value=chart, format="svg+xml", layout={"width": "100%"}),
+            w.HTML(f"<table class='answers' style='font-size:0.8em'><tr><th>#</th><th>A/B</th><th>answer</th>"
+                   f"<th>at (UTC)</th></tr>{history}</table>"))
+
+    # -- what a participant does -----------------------------------------------------------
+
+    def agree(self) -> None:
+        """"I agree, start"."""
+        self.session.consent()
+        self.show("instructions" if self.session.step != "finished" else "finished")
+
+    def start(self) -> None:
+        """"Start the questions"."""
+        self.show("queries")
+
+    def click(self, side: str) -> None:
+        """An answer button: ``left`` ("I prefer A"), ``right`` or ``none``."""
+        # The kernel handles clicks one after another: a double click's second click arrives
+        # right after the first one's new query is drawn, before anyone could have seen it.
+        if time.monotonic() - self._shown_at < REPEAT_CLICK_S or self.session.step != "queries":
+            return
+        for button in self.buttons.values():
+            button.disabled = True
+        self.status.value = "<p class='waiting' style='font-size:1.1em'><i>Loading the next question…</i></p>"
+        self.session.answer_side(len(self.session.session.answers) + 1, side)
+        self.show(self.session.step)
+
+    def _enable_save(self) -> None:
+        self.save_button.disabled = any(r.value is None for r in self.radios)
+
+    def save_state(self, values: list[int | None]) -> None:
+        """"Save my answers": the participant's own preference, one value index per sub-preference."""
+        if any(v is None for v in values) or self.session.step != "state":
+            return
+        self.session.state(int(self.space.index_of(np.array([values]))[0]))
+        self.show(self.session.step)
+
+    def finish(self, answer: str | None) -> None:
+        """"Finish", with the optional answer to "Is this how you would want it done?"."""
+        if self.session.step != "reveal":
+            return
+        self.session.finish(answer if answer in REVEAL_ANSWERS else None)
+        self.finish_button.disabled = True
+        self.show(self.session.step)
 
 
 def session_widgets(session: QuerySession, pool, space, experimenter: bool = False, consent: str = CONSENT):
-    """The page for ``session`` (see the module's docstring); ``consent`` is the consent
-    screen's HTML (:func:`consent_html`)."""
-    import ipywidgets as w
-
-    drawings = Drawings(pool)
-    storyboards = drawings.storyboards
-    example_pair = tuple(int(t) for t in session.pairs[-1])  # an example pair of the participant's episode
-    box = w.VBox()
-    state = w.HTML()  # hidden: the page's state for tests
-    message = w.HTML()
-    panel = w.VBox(layout={"display": "flex" if experimenter else "none"})
-    picture = {"layout": {"width": "49.5%", "height": "auto"}}
-    left, right = w.Image(format="svg+xml", **picture), w.Image(format="svg+xml", **picture)
-    header = w.HTML()
-    status = w.HTML()
-    buttons = {side: w.Button(description=label, layout={"width": "32%", "height": "46px"})
-               for side, label in zip(("left", "right", "none"), ("I prefer A", "I prefer B", "No preference"))}
-    for side, button in buttons.items():
-        button.style.button_color = {"left": "#d6eaf8", "right": "#fdebd0", "none": "#eeeeee"}[side]
-        button.style.font_weight = "bold"
-    shown_at = [0.0]
-
-    def mirror(step: str, **extra) -> None:
-        attributes = " ".join(f"data-{k}='{html.escape(str(v))}'" for k, v in {"step": step, **extra}.items())
-        state.value = f"<span class='page-state' hidden {attributes}></span>"
-
-    def render_message() -> None:
-        message.value = "" if not session.error else (
-            f"<p class='save-error' style='color:#b03a2e;font-weight:bold'>Your answer could not be saved: "
-            f"{html.escape(session.error)}. Please tell the experimenter.</p>")
-
-    def render_panel() -> None:
-        if not experimenter:
-            return
-        figure = w.Image(value=drawings.figure(lambda: marginal_figure(session, space, session.model_marginals)),
-                         format="svg+xml", layout={"width": "90%"})
-        pair = "" if session.done else " · A: trajectory {} · B: trajectory {} · left: trajectory {}".format(
-            *session.current_pair(), session.current_sides()[0])
-        path = session_path(session.folder, session.session.session_id)
-        panel.children = (w.HTML(f"<h4>Experimenter</h4><p class='experimenter'>session {session.session.session_id}{pair}"
-                                 f"<br>file: {html.escape(str(path))}</p>"), figure)
-
-    def show_consent() -> None:
-        agree = w.Button(description="I agree, start", layout={"width": "220px", "height": "46px"})
-
-        def on_agree(_button) -> None:
-            session.consent()
-            render_message()
-            show_instructions()
-
-        agree.on_click(on_agree)
-        box.children = (w.HTML(consent), agree)
-        mirror("consent", session=session.session.session_id)
-        drawings.prepare(example_pair, ("Example A", "Example B"))  # drawn while the participant reads
-        drawings.prepare(session.current_sides(), ("A", "B"))
-
-    def show_instructions() -> None:
-        example_left, example_right = storyboards(example_pair, ("Example A", "Example B"))
-        start = w.Button(description="Start the questions", layout={"width": "220px", "height": "46px"})
-        start.on_click(lambda _button: show_query())
-        box.children = (w.HTML(INSTRUCTIONS), start,
-                        w.HBox([w.Image(value=example_left, format="svg+xml", **picture),
-                                w.Image(value=example_right, format="svg+xml", **picture)]))
-        mirror("instructions", session=session.session.session_id)
-
-    def show_query() -> None:
-        number = len(session.session.answers) + 1
-        first, second = session.current_sides()
-        left.value, right.value = storyboards((first, second), ("A", "B"))
-        header.value = (f"<div style='display:flex;justify-content:space-between;align-items:baseline'>"
-                        f"<b style='font-size:1.2em'>Which way of setting the table do you prefer?</b>"
-                        f"<span>Question {number} of {session.session.queries_total}</span></div>")
-        status.value = ""
-        for button in buttons.values():
-            button.disabled = False
-        box.children = (header, w.HBox([left, right], layout={"justify_content": "space-between"}),
-                        w.HBox(list(buttons.values()), layout={"justify_content": "space-between"}), status)
-        render_panel()
-        mirror("query", query=number, left=first, right=second, session=session.session.session_id)
-        shown_at[0] = time.monotonic()
-
-    def click(side: str):
-        def handler(_button) -> None:
-            # The kernel handles clicks one after another: a double click's second click arrives
-            # right after the first one's new query is drawn, before anyone could have seen it.
-            if time.monotonic() - shown_at[0] < REPEAT_CLICK_S:
-                return
-            for button in buttons.values():
-                button.disabled = True
-            status.value = "<p class='waiting' style='font-size:1.1em'><i>Loading the next question…</i></p>"
-            session.answer_side(len(session.session.answers) + 1, side)
-            render_message()
-            show_query() if not session.done else show_state()
-        return handler
-
-    for side, button in buttons.items():
-        button.on_click(click(side))
-
-    def show_state() -> None:
-        radios = []
-        rows = [w.HTML("<h2>Now, what do <i>you</i> prefer?</h2><p>Please answer every question; then save. "
-                       "After that, the robot will tell you what it inferred from your answers.</p>")]
-        for sub in space.sub_preferences:
-            text, options = question(sub)
-            radio = w.RadioButtons(options=options, value=None, layout={"width": "auto"})
-            radios.append(radio)
-            rows += [w.HTML(f"<p style='margin-bottom:0'><b>{html.escape(text)}</b></p>"), radio]
-        save = w.Button(description="Save my answers", disabled=True, layout={"width": "220px", "height": "46px"})
-
-        def on_change(_change) -> None:
-            save.disabled = any(r.value is None for r in radios)
-
-        for radio in radios:
-            radio.observe(on_change, names="value")
-
-        def on_save(_button) -> None:
-            if any(r.value is None for r in radios):
-                return
-            session.state(int(space.index_of(np.array([[r.value for r in radios]]))[0]))
-            render_message()
-            if session.error is None:
-                show_reveal()
-
-        save.on_click(on_save)
-        box.children = (*rows, save)
-        render_panel()
-        mirror("state", session=session.session.session_id)
-        drawings.prepare((pool.optimal[session.session.episode][session.map_preference()],), ("The robot's plan for you",))
-
-    def show_reveal() -> None:
-        best = session.map_preference()
-        plan = storyboards((pool.optimal[session.session.episode][best],), ("The robot's plan for you",))[0]
-        verdict = w.RadioButtons(options=[("Yes", "yes"), ("Partly", "partly"), ("No", "no")], value=None)
-        finish = w.Button(description="Finish", layout={"width": "220px", "height": "46px"})
-        thanks = w.HTML()
-
-        def on_finish(_button) -> None:
-            if verdict.value in REVEAL_ANSWERS:
-                session.reveal_answer(verdict.value)
-            render_message()
-            thanks.value = "<h3 class='finished'>Thank you! You can close this page now.</h3>"
-            finish.disabled = True
-
-        finish.on_click(on_finish)
-        box.children = (w.HTML(f"<h2>What the robot inferred from your answers</h2><p data-preference='{best}'>"
-                               f"{preference_words(space, best)}</p>"),
-                        w.Image(value=plan, format="svg+xml", layout={"width": "60%"}),
-                        w.HTML("<p><b>Is this how you would want it done?</b> (optional)</p>"), verdict, finish, thanks)
-        render_panel()
-        mirror("reveal", session=session.session.session_id, preference=best)
-
-    {"consent": show_consent, "queries": show_query, "state": show_state, "reveal": show_reveal}[session.step]()
-    page = w.VBox([box, message, state, panel], layout={"max_width": "1400px"})
-    return page
+    """The page's widget for ``session`` (:class:`QueryPage`), for notebook 09."""
+    return QueryPage(session, pool, space, experimenter, consent).widget
 
 
 def write_participant_notebook(source: Path, target: Path) -> Path:

@@ -3,12 +3,14 @@ saving after every answer. It never draws (:mod:`prefstudy.session.page` does).
 
 The URL's query string picks the session: ``?session=<id>`` resumes a saved one (its answers
 are kept; the next query is the first unanswered one), no ``session`` starts a new one,
-``?config=configs/X.yaml`` reads another run's artifacts, ``?experimenter=1`` shows the
-experimenter's panel.
+``?config=configs/X.yaml`` reads another run's artifacts (a config of this repository; its
+stages 02, 03 and 05 must have run), ``?experimenter=1`` shows the experimenter's panel and
+marks a new session ``mode: experimenter`` (excluded from scoring and export).
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import pickle
@@ -20,18 +22,20 @@ from urllib.parse import parse_qs
 import numpy as np
 
 from ..core.errors import ArtifactError, PrefstudyError
+from ..data.posterior import entropy, sequence_log_posterior, session_map
 from ..data.users import ChoiceModel
-from ..evaluation.active import STRATEGIES, QueryPool, _entropy, first_best, scores
+from ..evaluation.active import STRATEGIES, QueryPool, first_best, scores
 from .files import (
     ANSWER_CODES,
     Session,
-    config_sha256,
+    SessionElsewhere,
     new_session_id,
     now,
     read_session,
     save_session,
     session_path,
 )
+from .study import study_sha256
 
 SIDES = ("left", "right", "none")  # what a participant clicks: "I prefer A" (left), "I prefer B" (right), "No preference"
 
@@ -44,6 +48,19 @@ def page_settings(config: str, session: str) -> dict:
             "experimenter": query.get("experimenter", [""])[0] in ("1", "true", "yes")}
 
 
+@functools.cache
+def page_version() -> str:
+    """The package's version and a hash of the page's own code (this package's ``session``
+    modules and the storyboard drawing): what a participant saw, to the byte."""
+    from .. import __version__
+
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for path in sorted([*here.glob("*.py"), here.parent / "evaluation" / "storyboard.py"]):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return f"{__version__}+{digest.hexdigest()[:12]}"
+
+
 class QuerySession:
     """One participant's session over the test split's pairs of one episode.
 
@@ -53,52 +70,62 @@ class QuerySession:
         predict: optionally ``f(queries (1, l, 2), choices (1, l)) -> (name, marginals, preference id)``,
             a learned model's prediction shown beside the exact posterior (:func:`model_predictor`).
         resume: a saved session to continue, or None for a new one.
+        mode: ``participant`` or ``experimenter``, recorded in a new session.
+        consent_sha256: SHA-256 of the consent text shown, recorded in a new session.
     """
 
     def __init__(self, config, candidates: QueryPool, choice: ChoiceModel, assumed_beta: float | None, strategy: str,
                  episode: int, queries: int, folder: Path, rng: np.random.Generator, predict=None,
-                 resume: Session | None = None) -> None:
+                 resume: Session | None = None, mode: str = "participant", consent_sha256: str | None = None) -> None:
         from .. import __version__
 
+        self.folder, self.rng, self.predict = Path(folder), rng, predict
+        where = session_path(self.folder, resume.session_id) if resume is not None else None
         strategy = strategy if resume is None else resume.strategy  # a resumed session keeps its own settings
         if strategy not in STRATEGIES:
-            raise PrefstudyError(f"strategy {strategy!r}: use one of {', '.join(STRATEGIES)}")
-        self.folder, self.rng, self.predict, self.strategy = Path(folder), rng, predict, strategy
+            raise PrefstudyError(f"{where or 'notebook 09'}: key 'strategy': {strategy!r}; use one of {', '.join(STRATEGIES)}")
+        self.strategy = strategy
         self.assumed_beta = assumed_beta if resume is None else resume.assumed_beta
         episode = episode if resume is None else resume.episode
         self.pair_ids = np.flatnonzero(candidates.episode == episode)
+        if not len(self.pair_ids):
+            raise PrefstudyError(f"{where or 'notebook 09'}: key 'episode': {episode} has no test pairs in this study")
         total = queries if resume is None else resume.queries_total
         if len(self.pair_ids) < total:  # a pair is never asked twice
-            raise PrefstudyError(f"episode {episode} has {len(self.pair_ids)} test pairs, fewer than {total} queries")
+            raise PrefstudyError(f"{where or 'notebook 09'}: key 'queries_total': episode {episode} has "
+                                 f"{len(self.pair_ids)} test pairs, fewer than {total} queries")
         self.pairs = candidates.pairs[self.pair_ids]
         self.likelihood = candidates.likelihood(choice, self.assumed_beta)[self.pair_ids]  # (C, |P|, 3)
-        self.log_likelihood = np.log(np.maximum(self.likelihood, 1e-300))
-        self.outcome_entropy = _entropy(self.likelihood)  # (C, |P|), for information gain
-        self.session = resume or Session(new_session_id(rng), config.name, config_sha256(config), __version__,
-                                         assumed_beta, strategy, int(episode), queries, now())
-        self.log_post = np.zeros(self.likelihood.shape[1])
-        self.asked: list[int] = []
-        for answer in self.session.answers:  # a resumed session: replay its answers
-            index = self._index_of(answer["pair"])
-            self.asked.append(index)
-            self.log_post += self.log_likelihood[index, :, ANSWER_CODES[answer["answer"]]]
+        self.outcome_entropy = entropy(self.likelihood)  # (C, |P|), for information gain
+        self.session = resume or Session(new_session_id(rng), config.name, study_sha256(config), __version__,
+                                         assumed_beta, strategy, int(episode), queries, now(), mode=mode,
+                                         page_version=page_version(), consent_sha256=consent_sha256)
+        self.asked: list[int] = [self._index_of(k, answer["pair"]) for k, answer in enumerate(self.session.answers)]
         self.error: str | None = None
+        self.elsewhere = False  # another window saved this session since this one read it
         self.model_marginals: list[np.ndarray] | None = None
         self.current = None if self.done else self._next()
-        self.asked_at = now()
+        self.asked_at: str | None = None
 
     @property
     def done(self) -> bool:
         return len(self.session.answers) >= self.session.queries_total
 
     @property
+    def log_posterior(self) -> np.ndarray:
+        """Shape (|P|,): log P(V | answers) + const at the assumed beta, as stage 06 recomputes it."""
+        return sequence_log_posterior(self.likelihood[self.asked], self.choices())
+
+    @property
     def posterior(self) -> np.ndarray:
         """Shape (|P|,): the exact posterior (uniform prior) at the assumed beta."""
-        post = np.exp(self.log_post - self.log_post.max())
+        log_post = self.log_posterior
+        post = np.exp(log_post - log_post.max())
         return post / post.sum()
 
     def map_preference(self) -> int:
-        return int(np.argmax(self.posterior))
+        """The robot's guess (:func:`prefstudy.data.posterior.session_map`: the rule stage 06 scores)."""
+        return session_map(self.log_posterior, self.session.session_id)
 
     def current_pair(self) -> tuple[int, int]:
         """The current query's pair (A, B) as the test pool holds it."""
@@ -120,6 +147,10 @@ class QuerySession:
         a, b = self.current_pair()
         return (a, b) if self.left_is_a(len(self.session.answers) + 1) else (b, a)
 
+    def mark_shown(self) -> None:
+        """The current question is on the participant's screen now: its ``asked_at``."""
+        self.asked_at = now()
+
     def answer_side(self, query: int, side: str) -> bool:
         """Record a click ("left", "right" or "none") on query ``query`` in trajectory terms (see
         :meth:`answer`)."""
@@ -128,10 +159,11 @@ class QuerySession:
         left_is_a = self.left_is_a(query)
         return self.answer(query, "A" if (side == "left") == left_is_a else "B")
 
-    def _index_of(self, pair) -> int:
+    def _index_of(self, k: int, pair) -> int:
         hits = np.flatnonzero((self.pairs[:, 0] == pair[0]) & (self.pairs[:, 1] == pair[1]))
         if not len(hits):
-            raise ArtifactError(f"session {self.session.session_id}: pair {pair} is not a test pair of its episode")
+            raise ArtifactError(f"{session_path(self.folder, self.session.session_id)}: key 'answers[{k}].pair': {pair} "
+                                f"is not a test pair of episode {self.session.episode}")
         return int(hits[0])
 
     def _next(self) -> int:
@@ -145,56 +177,80 @@ class QuerySession:
 
     def answer(self, query: int, answer: str) -> bool:
         """Record ``answer`` to query number ``query`` (1-based) and save; False, recording
-        nothing, when that query was already answered (a double click) or the session is over.
-        A failed save keeps the answer in memory and sets :attr:`error`."""
-        if self.done or query != len(self.session.answers) + 1:
+        nothing, when that query was already answered (a double click), the session is over, or
+        it continues in another window. A failed save keeps the answer in memory and sets
+        :attr:`error`."""
+        if self.done or self.elsewhere or query != len(self.session.answers) + 1:
             return False
         a, b = self.current_pair()
         self.asked.append(self.current)
-        self.log_post += self.log_likelihood[self.current, :, ANSWER_CODES[answer]]
         self.session.answers.append({"query": query, "pair": [a, b], "left": a if self.left_is_a(query) else b, "answer": answer,
-                                     "asked_at": self.asked_at, "answered_at": now()})
-        shown = {"exact_posterior_map": self.map_preference(), "model": None, "model_map": None}
+                                     "asked_at": self.asked_at or now(), "answered_at": now()})
+        robot_map = {"exact_posterior_map": self.map_preference(), "model": None, "model_map": None}
         if self.predict is not None:
             name, self.model_marginals, predicted = self.predict(self.pairs[self.asked][None, :, :], self.choices()[None, :])
-            shown.update(model=name, model_map=int(predicted))
-        self.session.answers[-1]["shown"] = shown
+            robot_map.update(model=name, model_map=int(predicted))
+        self.session.answers[-1]["robot_map"] = robot_map
         self.session.complete = self.done
-        self.save()
+        if not self.save():
+            self.asked.pop()
+            self.session.answers.pop()
+            self.session.complete = False
+            return False
         if not self.done:
             self.current = self._next()
-            self.asked_at = now()
+            self.asked_at = None
         return True
 
     def choices(self) -> np.ndarray:
         return np.array([ANSWER_CODES[a["answer"]] for a in self.session.answers], dtype=np.int64)
 
-    def save(self) -> None:
+    def save(self) -> bool:
+        """Save; False when another window has taken the session over (nothing written, and
+        :attr:`elsewhere` set). A failed write keeps everything in memory and sets :attr:`error`."""
         try:
             save_session(self.folder, self.session)
             self.error = None
+        except SessionElsewhere:
+            self.elsewhere = True
+            return False
         except ArtifactError as error:
             self.error = str(error)
-
+        return True
 
     def state(self, preference: int) -> None:
         """Record the participant's own preference (asked before the reveal) and save."""
         self.session.stated_preference = int(preference)
         self.session.stated_at = now()
-        self.save()
+        if not self.save():
+            self.session.stated_preference = self.session.stated_at = None
+
+    def reveal(self) -> int:
+        """The guess the page reveals now, recorded (once) with its time; returns it."""
+        if self.session.revealed_preference is None:
+            self.session.revealed_preference, self.session.revealed_at = self.map_preference(), now()
+            if not self.save():
+                self.session.revealed_preference = self.session.revealed_at = None
+        return self.session.revealed_preference if self.session.revealed_preference is not None else self.map_preference()
 
     def consent(self) -> None:
         self.session.consented_at = now()
-        self.save()
+        if not self.save():
+            self.session.consented_at = None
 
-    def reveal_answer(self, answer: str) -> None:
-        self.session.reveal_answer = answer
-        self.save()
+    def finish(self, answer: str | None) -> None:
+        """The end screen's Finish: the optional answer to "Is this how you would want it done?",
+        and the session is closed (no page writes it again)."""
+        self.session.reveal_answer, self.session.finished_at = answer, now()
+        if not self.save():
+            self.session.reveal_answer = self.session.finished_at = None
 
     @property
     def step(self) -> str:
         """Where the session stands: ``consent``, ``queries``, ``state`` (its own preference),
-        ``reveal``."""
+        ``reveal``, ``finished``."""
+        if self.session.finished_at is not None:
+            return "finished"
         if self.session.consented_at is None and not self.session.answers:
             return "consent"
         if not self.done:
@@ -202,10 +258,12 @@ class QuerySession:
         return "state" if self.session.stated_preference is None else "reveal"
 
 
-def open_session(config, settings: dict, folder: Path, **kwargs) -> QuerySession:
-    """A new session, or the saved one the URL names (``?session=<id>``)."""
+def open_session(config, settings: dict, folder: Path, consent: str | None = None, **kwargs) -> QuerySession:
+    """A new session, or the saved one the URL names (``?session=<id>``); ``consent`` is the
+    consent screen's text, whose SHA-256 a new session records."""
     resume = read_session(session_path(folder, settings["session"])) if settings.get("session") else None
-    return QuerySession(config, folder=folder, resume=resume, **kwargs)
+    return QuerySession(config, folder=folder, resume=resume, mode="experimenter" if settings.get("experimenter") else "participant",
+                        consent_sha256=None if consent is None else hashlib.sha256(consent.encode()).hexdigest(), **kwargs)
 
 
 class ModelProcess:
