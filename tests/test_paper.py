@@ -102,6 +102,25 @@ def test_the_scaling_study_is_rendered_from_its_committed_csv_where_data_are_abs
     assert len(scaling_figure(committed).axes) == 1
 
 
+def test_the_committed_scaling_csv_is_written_back_byte_identical_without_data(isolated):
+    """make reproduce on a fresh clone (no scaling data): every row comes from the committed CSV,
+    and the CSV keeps its bytes (6.0000 stays 6.0000), its figure is not redrawn."""
+    import shutil
+
+    from prefstudy.evaluation.scaling import SCALING_CONFIGS, SCALING_CSV, write_scaling
+    from tests.conftest import ROOT
+
+    out = isolated / "scaling" / "scaling.csv"
+    shutil.copytree(SCALING_CSV.parent, out.parent)
+    before = {p.name: p.read_bytes() for p in out.parent.iterdir()}
+    table, kept = write_scaling(sorted(ROOT.glob(SCALING_CONFIGS)), out)
+    assert len(table) == len(kept) == 53 and b",6.0000," in before["scaling.csv"]
+    assert {p.name: p.read_bytes() for p in out.parent.iterdir()} == before
+    out.with_suffix(".png").unlink()  # a missing figure is drawn again, from the same CSV bytes
+    write_scaling(sorted(ROOT.glob(SCALING_CONFIGS)), out)
+    assert out.read_bytes() == before["scaling.csv"] and out.with_suffix(".png").is_file()
+
+
 def test_a_scaling_point_trained_to_fewer_epochs_than_its_line_is_labelled_with_its_cap():
     import pandas as pd
 

@@ -102,7 +102,12 @@ def collect_scaling(paths: list[Path]) -> tuple[pd.DataFrame, list[str]]:
 
 def write_scaling(paths: list[Path], out: Path = SCALING_CSV) -> tuple[pd.DataFrame, list[str]]:
     """Collect, keep the committed rows of the points without data, write the CSV and the
-    figure; returns the table and a line per point taken from the committed CSV."""
+    figure; returns the table and a line per point taken from the committed CSV.
+
+    Kept rows are written as they were read (``6.0000`` stays ``6.0000``), so that a run with no
+    new data leaves the committed CSV byte-identical; a table equal to the committed one
+    leaves its figure alone (a figure is redrawn when its table changes or it is missing).
+    """
     fresh, absent = collect_scaling(paths)
     kept: list[str] = []
     if out.is_file() and absent:
@@ -111,12 +116,17 @@ def write_scaling(paths: list[Path], out: Path = SCALING_CSV) -> tuple[pd.DataFr
         reuse = old[(old.config + "/" + old.model).str.fullmatch(f"({pattern})(/.*)?")]
         if len(reuse):
             kept = sorted(set(reuse.config + "/" + reuse.model))
-            fresh = pd.concat([fresh, reuse], ignore_index=True)
+            # concat with an empty frame gives object columns, which float_format skips (6.0, not 6.0000)
+            fresh = reuse if fresh.empty else pd.concat([fresh, reuse], ignore_index=True)
     if fresh.empty:
         return fresh, kept
-    table = fresh.sort_values(["split", "sizes", "patience", "learning_rate", "model", "M"]).reset_index(drop=True)
+    table = fresh.infer_objects().sort_values(["split", "sizes", "patience", "learning_rate", "model", "M"]).reset_index(drop=True)
+    text = table.to_csv(index=False, float_format="%.4f")
+    figures = [out.with_suffix(".png"), out.with_suffix(".pdf")]
+    if out.is_file() and out.read_text() == text and all(f.is_file() for f in figures):
+        return table, kept
     out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(out, table.to_csv(index=False, float_format="%.4f"))
+    atomic_write_text(out, text)
     from .figures import save_figure
 
     save_figure(scaling_figure(table), out.with_suffix(".png"))
