@@ -1,26 +1,30 @@
-"""The query page's timings, as a participant meets them, in Debian's Chromium (Playwright).
+"""The query page's timings, as participants meet them, in Debian's Chromium (Playwright).
 
-    .venv/bin/python benchmarks/bench_session.py [--visits 10] [--config configs/default.yaml]
+    .venv/bin/python benchmarks/bench_session.py [--participants 1] [--rounds 3] [--config configs/default.yaml]
 
-Needs the default run's artifacts (``make reproduce``). Serves notebook 09 with Voilà on a
-free port (as ``make session`` does), then, per visit: the seconds from opening the URL to the
-first screen (consent), from "I agree" through the instructions to the first query, and from
-each answer's click to the next query's storyboards. Prints medians and the issue's targets
-(first query within 5 s, next query within 1 s); the sessions it creates are deleted. First,
-in this process: one storyboard drawn as the page draws it (SVG) against a sharp PNG (160 dpi,
-what the page drew before), the ratio printed.
+Needs the run's artifacts (``make reproduce`` for the default run). Serves notebook 09 with
+Voilà on a free port (as ``make session`` does); then, twice — idle, and with busy loops on
+every core (a machine doing ordinary work) — ``--rounds`` rounds of ``--participants``
+scripted participants at once (tests/participant_driver.py: a click 0.3 s after each question
+appears, every screen checked). Prints, for each condition, the median and 95th percentile of:
+URL -> consent, URL -> question 1 (without reading time), click -> next question; and the
+server's memory (its kernels and their children) per participant at the end of a round. The
+sessions it creates are deleted. First, in this process: one storyboard drawn as the page draws
+it (SVG) against a sharp PNG (160 dpi), the ratio printed.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -28,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 from prefstudy.core.artifacts import data_root  # noqa: E402
 from prefstudy.core.config import load_config  # noqa: E402
 from prefstudy.session.page import write_participant_notebook  # noqa: E402
+from tests.participant_driver import Participant, cpu_hogs, expected_storyboards, run_participants, study_of  # noqa: E402
 from tests.test_browser import CHROMIUM, free_port, wait_until_serving  # noqa: E402
 
 
@@ -41,9 +46,8 @@ def storyboard_timings(study, repeats: int = 10) -> None:
     import matplotlib.pyplot as plt
 
     from prefstudy.core.artifacts import stage_dir
-    from prefstudy.evaluation.storyboard import storyboard_figure
+    from prefstudy.evaluation.storyboard import storyboard_figure, storyboard_svg
     from prefstudy.planning.pool import load_pool
-    from prefstudy.session.page import _svg
 
     pool = load_pool(stage_dir(study.name, "02_trajectory_pool") / "trajectory_pool.json")
     trajectory = max(pool.trajectories, key=lambda t: len(t.actions))  # the longest plan: the slowest drawing
@@ -55,70 +59,82 @@ def storyboard_timings(study, repeats: int = 10) -> None:
         return buffer.getvalue()
 
     seconds = {}
-    for name, write in (("svg", _svg), ("png", png)):
-        write(storyboard_figure([trajectory], ["A"]))  # warm
+    drawers = {"svg": lambda: storyboard_svg([trajectory], ["A"]), "png": lambda: png(storyboard_figure([trajectory], ["A"]))}
+    for name, draw in drawers.items():
+        draw()  # warm
         started = time.perf_counter()
         for _ in range(repeats):
-            write(storyboard_figure([trajectory], ["A"]))
+            draw()
         seconds[name] = (time.perf_counter() - started) / repeats
     print(f"one storyboard ({len(trajectory.actions)} steps): SVG {seconds['svg']:.3f} s, PNG 160 dpi {seconds['png']:.3f} s "
           f"(PNG/SVG {seconds['png'] / seconds['svg']:.2f}x)")
 
 
+def server_memory_mb(pid: int) -> float:
+    """Resident memory of a process and all its descendants (the server, its kernels, their
+    model processes), in MB."""
+    import psutil
+
+    root = psutil.Process(pid)
+    return sum(p.memory_info().rss for p in [root, *root.children(recursive=True)]) / 2**20
+
+
+def summary(name: str, values: list[float]) -> str:
+    return f"{name}: median {np.median(values):.2f} s, 95th percentile {np.percentile(values, 95):.2f} s (n = {len(values)})"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--visits", type=int, default=10)  # medians of at least 10
+    parser.add_argument("--participants", type=int, default=1)
+    parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--config", default="configs/default.yaml")
+    parser.add_argument("--conditions", default="idle,loaded")
     args = parser.parse_args()
-    from playwright.sync_api import sync_playwright
 
     study = load_config(ROOT / args.config)
     storyboard_timings(study)
-    sessions = data_root() / study.name / "sessions"
+    data = data_root() / study.name
+    sessions = data / "sessions"
     before = set(sessions.glob("*.json")) if sessions.is_dir() else set()
     folder = Path(tempfile.mkdtemp())
     served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", folder / "09_query_session.ipynb")
     port = free_port()
     server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), str(served), "--no-browser", f"--port={port}", "--Voila.ip=127.0.0.1"],
-                              cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={"MPLBACKEND": "agg", **dict(__import__("os").environ)})
-    url = f"http://127.0.0.1:{port}/?config={args.config}"
+                              cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "MPLBACKEND": "agg"})
     wait_until_serving(f"http://127.0.0.1:{port}")
-    first_screen, first_query, next_query = [], [], []
+    url = f"http://127.0.0.1:{port}/?config={args.config}"
+    material = study_of(data, study)
+    expected = expected_storyboards(material[2])
+    rng = np.random.default_rng(0)
     try:
-        with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox", "--disable-gpu"])
-            for _ in range(args.visits):
-                page = browser.new_page(viewport={"width": 1366, "height": 768})
+        for condition in args.conditions.split(","):
+            visits, memory = [], []
+            for _ in range(args.rounds):
+                participants = [Participant(material, int(rng.integers(material[3].size)), expected, gap_s=0.3)
+                                for _ in range(args.participants)]
                 started = time.perf_counter()
-                page.goto(url, timeout=300_000)
-                page.wait_for_selector("span.page-state[data-step='consent']", state="attached", timeout=300_000)
-                first_screen.append(time.perf_counter() - started)
-                started = time.perf_counter()
-                page.get_by_role("button", name="I agree, start").click()
-                page.get_by_role("button", name="Start the questions").click()
-                page.wait_for_selector("span.page-state[data-step='query'][data-query='1']", state="attached", timeout=120_000)
-                first_query.append(time.perf_counter() - started)
-                for number in range(1, 10):
-                    time.sleep(0.8)  # the page ignores clicks in a query's first 0.6 s (a double click's second)
-                    started = time.perf_counter()
-                    page.get_by_role("button", name="I prefer A", exact=True).click()
-                    page.wait_for_selector(f"span.page-state[data-query='{number + 1}']", state="attached", timeout=120_000)
-                    next_query.append(time.perf_counter() - started)
-                page.close()
-            browser.close()
+                if condition == "loaded":
+                    with cpu_hogs():
+                        round_visits = run_participants(url, participants, CHROMIUM)
+                else:
+                    round_visits = run_participants(url, participants, CHROMIUM)
+                memory.append(server_memory_mb(server.pid) / args.participants)
+                visits += round_visits
+                print(f"  {condition}: a round of {args.participants} in {time.perf_counter() - started:.1f} s", flush=True)
+            problems = [p for v in visits for p in v.problems]
+            print(f"{condition} ({os.cpu_count()} cores{', every one busy' if condition == 'loaded' else ''}), "
+                  f"{args.participants} participant(s) at once, {args.rounds} round(s):")
+            print("  " + summary("URL -> consent", [v.to_consent_s for v in visits]))
+            print("  " + summary("URL -> question 1", [v.to_first_query_s for v in visits]) + "  (target: 5 s)")
+            print("  " + summary("click -> next question", [c for v in visits for c in v.clicks_s]) + "  (target: 1 s)")
+            print(f"  server memory per participant: {np.median(memory):.0f} MB; problems seen: {len(problems)}"
+                  + "".join(f"\n    {p}" for p in problems[:5]))
     finally:
         server.terminate()
         server.wait(timeout=30)
         shutil.rmtree(folder, ignore_errors=True)
         for path in set(sessions.glob("*.json")) - before:
             path.unlink()
-    print(f"visits: {args.visits}, clicks timed: {len(next_query)}")
-    print(f"open the URL -> first screen (consent):  median {statistics.median(first_screen):.2f} s  "
-          f"(all: {', '.join(f'{t:.1f}' for t in first_screen)})")
-    print(f"'I agree' -> first query (through the instructions):  median {statistics.median(first_query):.2f} s")
-    print(f"click -> next query:  median {statistics.median(next_query):.2f} s, max {max(next_query):.2f} s  (target: 1 s)")
-    total = statistics.median(first_screen) + statistics.median(first_query)
-    print(f"open the URL -> first query, without the participant's reading time: {total:.2f} s  (target: 5 s)")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
-"""Notebook 09 served by Voilà, answered by a scripted participant in a real browser (issue 15).
+"""Notebook 09 served by Voilà, answered by scripted participants in a real browser: one by
+hand-written steps, two windows on one session, and five at once on a busy machine.
 
 Debian's Chromium driven by Playwright (no browser download), on the smoke chain's artifacts.
+Screenshots go to ``runs/test-artifacts/`` (README figures come from ``make publish`` alone).
 """
 
 import json
@@ -30,9 +32,10 @@ from playwright.sync_api import sync_playwright  # noqa: E402
 from tests.test_browser import free_port  # noqa: E402
 
 PREFERENCE = 7  # the scripted participant's preference (noise-free)
-SCREENSHOT = ROOT / "figures/default/query_session.png"
-FINAL_SCREENSHOT = ROOT / "figures/default/query_session_final.png"
-LOOK_S = 1.0  # the participant looks at each pair this long (the page ignores clicks in its first 0.6 s: repeats)
+ARTIFACTS = ROOT / "runs/test-artifacts"
+SCREENSHOT = ARTIFACTS / "query_session.png"
+FINAL_SCREENSHOT = ARTIFACTS / "query_session_final.png"
+LOOK_S = 1.0  # the participant looks at each pair this long (the page ignores clicks in its first 0.25 s: repeats)
 
 
 @pytest.fixture
@@ -116,7 +119,7 @@ def test_a_participant_answers_ten_queries(voila):
         body = page.inner_text("body")
         assert session_id not in body and "trajectory" not in body and "posterior" not in body  # blind
         assert all(inside_viewport(page, n) for n in ("I prefer A", "I prefer B", "No preference"))  # no scrolling at 1366x768
-        wait(LOOK_S)  # the participant looks at the pair (a click in the first 0.6 s would count as a repeat)
+        wait(LOOK_S)  # the participant looks at the pair (a click in the first 0.25 s would count as a repeat)
         page.get_by_role("button", name=answer_for(costs, choice.tau, int(state["left"]), int(state["right"])), exact=True).dblclick()
         wait_for_step(page, "query", 2)
         wait(LOOK_S)  # a second click's callback, if any, has run by now
@@ -143,33 +146,38 @@ def test_a_participant_answers_ten_queries(voila):
         lefts = [a["left"] == a["pair"][0] for a in record["answers"]]
         assert sum(lefts) == 5  # A on the left in half of the queries, across the resume
         save = page.get_by_role("button", name="Save my answers")
-        assert save.is_disabled() and "[data-preference]" not in page.content()  # nothing revealed before it is asked
+        assert save.is_disabled() and page.locator("[data-preference]").count() == 0  # nothing revealed before it is asked
+        assert saved(data, session_id)["revealed_preference"] is None
         state_my_preference(page, space)
         page.wait_for_function("() => [...document.querySelectorAll('button')].some(b => b.textContent.includes('Save my answers') && !b.disabled)",
                                timeout=30_000)  # enabled once every question is answered
         save.click()
         wait_for_step(page, "reveal")
         record = saved(data, session_id)
-        assert record["stated_preference"] == PREFERENCE and record["stated_at"] <= now_iso()  # saved before the reveal
-        # the inferred preference is the exact posterior's MAP for those answers
-        pairs = np.array([a["pair"] for a in record["answers"]])
-        codes = np.array([{"A": 0, "B": 1, "none": 2}[a["answer"]] for a in record["answers"]])
-        likelihood = choice.probabilities(costs[pairs[:, 0]], costs[pairs[:, 1]], record["assumed_beta"])  # (L, |P|, 3)
-        posterior = np.log(np.maximum(likelihood[np.arange(10), :, codes], 1e-300)).sum(axis=0)
-        assert int(page.get_attribute("[data-preference]", "data-preference")) == int(np.argmax(posterior))
+        assert record["stated_preference"] == PREFERENCE and record["stated_at"] <= record["revealed_at"]  # saved before the reveal
+        # the inferred preference is the exact posterior's MAP for those answers, by the rule stage 06 scores
+        from prefstudy.session.files import read_session
+        from prefstudy.session.study import session_guess
+
+        revealed = int(page.get_attribute("[data-preference]", "data-preference"))
+        assert revealed == record["revealed_preference"] == session_guess(read_session(data / "sessions" / f"{session_id}.json"), costs, choice)
         page.get_by_label("Yes", exact=True).check()
         page.get_by_role("button", name="Finish").click()
-        page.wait_for_selector(".finished", timeout=60_000)
-        assert saved(data, session_id)["reveal_answer"] == "yes"
+        wait_for_step(page, "finished")
+        assert saved(data, session_id)["reveal_answer"] == "yes" and saved(data, session_id)["finished_at"]
         page.screenshot(path=str(FINAL_SCREENSHOT), full_page=True)
-        # resumed after stating: the stated preference is kept, Save is not offered again
+        # a finished session's link shows its end screen; nothing can be answered again
         page.goto(url + f"?config=configs/smoke.yaml&session={session_id}", timeout=120_000)
-        wait_for_step(page, "reveal")
-        assert page.get_by_role("button", name="Save my answers").count() == 0
-        # the experimenter's view shows what participants never see
+        wait_for_step(page, "finished")
+        assert page.get_by_role("button", name="Save my answers").count() == 0 and page.get_by_role("button", name="Finish").count() == 0
+        # the experimenter's view shows what participants never see, in a side panel in view at 1366x768
         page.goto(url + f"?config=configs/smoke.yaml&session={session_id}&experimenter=1", timeout=120_000)
-        wait_for_step(page, "reveal")
-        assert session_id in page.inner_text(".experimenter") and "file:" in page.inner_text(".experimenter")
+        wait_for_step(page, "finished")
+        panel = page.locator(".experimenter")
+        assert session_id in panel.inner_text() and "file:" in panel.inner_text() and "chosen by: information gain" in panel.inner_text()
+        box = panel.bounding_box()
+        assert box["x"] + box["width"] <= 1366 and box["y"] < 768
+        assert page.locator("table.answers tr").count() == 11  # a header and the ten answers with their times
         # a sessions folder that cannot be written: the page says so
         shutil.move(data / "sessions", data / "sessions_kept")
         (data / "sessions").write_text("not a folder")
@@ -186,3 +194,88 @@ def now_iso() -> str:
     from prefstudy.session.files import now
 
     return now()
+
+
+def test_two_windows_on_one_session_lose_no_answer(voila):
+    """A participant answers 3 queries; a second tab opens the session's link and answers; the
+    first tab's next click is refused, it says the session continues in another window, and the
+    file holds the second tab's answers. After the session is finished, the stale tab's click
+    changes nothing and its link shows the end screen."""
+    url, data = voila
+    costs = np.asarray(load_npz(data / "03_simulated_users/costs.npz")["costs"])
+    choice = load_choice_model(data / "03_simulated_users")
+    space = preference_space_of_smoke()
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        first = browser.new_page(viewport={"width": 1366, "height": 768})
+        first.goto(url + "?config=configs/smoke.yaml", timeout=120_000)
+        session_id = wait_for_step(first, "consent")["session"]
+        first.get_by_role("button", name="I agree, start").click()
+        wait_for_step(first, "instructions")
+        first.get_by_role("button", name="Start the questions").click()
+        for number in range(1, 4):
+            state = wait_for_step(first, "query", number)
+            time.sleep(0.4)
+            first.get_by_role("button", name=answer_for(costs, choice.tau, int(state["left"]), int(state["right"])), exact=True).click()
+        wait_for_step(first, "query", 4)
+        second = browser.new_page(viewport={"width": 1366, "height": 768})
+        second.goto(url + f"?config=configs/smoke.yaml&session={session_id}", timeout=120_000)
+        for number in range(4, 11):
+            state = wait_for_step(second, "query", number)
+            time.sleep(0.4)
+            second.get_by_role("button", name="No preference", exact=True).click()
+        wait_for_step(second, "state")
+        first.get_by_role("button", name="I prefer A", exact=True).click()  # the stale tab
+        wait_for_step(first, "elsewhere")
+        assert "continues in another window" in first.inner_text("body")
+        record = saved(data, session_id)
+        assert len(record["answers"]) == 10 and [a["answer"] for a in record["answers"][3:]] == ["none"] * 7
+        state_my_preference(second, space)
+        second.get_by_role("button", name="Save my answers").click()
+        wait_for_step(second, "reveal")
+        second.get_by_role("button", name="Finish").click()
+        wait_for_step(second, "finished")
+        before = (data / "sessions" / f"{session_id}.json").read_bytes()
+        stale = browser.new_page(viewport={"width": 1366, "height": 768})
+        stale.goto(url + f"?config=configs/smoke.yaml&session={session_id}", timeout=120_000)
+        wait_for_step(stale, "finished")
+        assert (data / "sessions" / f"{session_id}.json").read_bytes() == before  # a complete session is never rewritten
+        browser.close()
+
+
+def preference_space_of_smoke():
+    from prefstudy.planning.preferences import preference_space
+
+    return preference_space(load_config(ROOT / "configs/smoke.yaml"))
+
+
+def test_five_participants_at_once_on_a_busy_machine_see_every_screen_right(voila):
+    """Five participants answer at once, clicking 0.3 s after each question appears, while busy
+    loops keep both cores loaded. Every screen is checked: each storyboard is byte for byte
+    the SVG drawn alone (so its viewBox and size too), no picture of another screen is left
+    behind, no text output, and every next question comes within NEXT_QUESTION_S. Question 1
+    of each is saved as a screenshot in runs/test-artifacts/."""
+    from tests.participant_driver import (
+        NEXT_QUESTION_S,
+        Participant,
+        cpu_hogs,
+        expected_storyboards,
+        run_participants,
+        study_of,
+    )
+
+    url, data = voila
+    study = study_of(data, load_config(ROOT / "configs/smoke.yaml"))
+    expected = expected_storyboards(study[2])
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    participants = [Participant(study, preference, expected, gap_s=0.3, screenshot=ARTIFACTS / f"load_question1_{k}.png")
+                    for k, preference in enumerate((0, 7, 13, 20, 26))]
+    with cpu_hogs() as hogs:
+        visits = run_participants(url + "?config=configs/smoke.yaml", participants, CHROMIUM)
+    assert hogs >= 2
+    problems = [f"participant {k}: {problem}" for k, visit in enumerate(visits) for problem in visit.problems]
+    assert not problems, "\n".join(problems)
+    for visit in visits:
+        record = saved(data, visit.session)
+        assert record["complete"] and record["finished_at"] and len(record["answers"]) == 10 and record["revealed_preference"] is not None
+        assert max(visit.clicks_s) < NEXT_QUESTION_S

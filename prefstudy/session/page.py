@@ -35,7 +35,7 @@ from .drawings import Drawings, marginal_svg
 from .files import REVEAL_ANSWERS, session_path
 from .query import QuerySession
 
-REPEAT_CLICK_S = 0.6  # a click handled this soon after a new query was drawn repeats the previous one
+REPEAT_CLICK_S = 0.25  # a click handled this soon after a new query was drawn repeats the previous one (a double click)
 
 CONSENT = """<h2>Which way should the robot set the table?</h2>
 <p>Thank you for taking part. A robot will set a table: it fetches a <b>bowl</b> from a drawer and an
