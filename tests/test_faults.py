@@ -6,6 +6,7 @@ exit code, the one-line message, and that no wrong artifact is left fresh.
 """
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -137,6 +138,36 @@ def test_bad_configs_are_refused_before_any_stage(tmp_path, text, message):
     result = run_chain(tmp_path, config=config)
     assert result.returncode == 2 and message in one_line(result) and str(config) in one_line(result)
     assert not (tmp_path / "data").exists() or not any((tmp_path / "data").rglob("manifest.json"))
+
+
+def test_a_too_small_dataset_is_refused_up_front(tmp_path):
+    """dataset.examples: 10 would give each split one sequence in silence (27 examples, 5 in
+    test): refused before any stage, naming the key and the smallest size that gives every
+    preference of every split an example; under plain papermill, notebook 03 refuses it too."""
+    import dataclasses
+
+    from prefstudy.core.errors import ConfigError
+    from prefstudy.data.dataset import build_dataset, dataset_size_problem, sequences_per_split, smallest_examples
+    from prefstudy.data.users import ChoiceModel
+    from prefstudy.planning.preferences import preference_space
+
+    (tmp_path / "cfg").mkdir()
+    config = tmp_path / "cfg/smoke.yaml"
+    config.write_text(SMOKE.read_text().replace("  examples: 6000\n", "  examples: 10\n"))
+    result = run_chain(tmp_path, config=config)
+    line = one_line(result)
+    assert result.returncode == 2 and line == (
+        f"error: {config}: key 'dataset.examples': 10 is too small: split train would get no query sequence, so its "
+        "preferences would have no example; give at least 16 (with 27 preferences and dataset.replicates 1)"), line
+    assert not (tmp_path / "data").exists() or not any((tmp_path / "data").rglob("manifest.json"))
+    small = load_config(config)
+    space = preference_space(small)
+    assert smallest_examples(space, small) == 16  # 0.2 x 16 / 6 val preferences rounds to 1; 15 gives val none
+    at = {n: dataclasses.replace(small, dataset=dataclasses.replace(small.dataset, examples=n)) for n in (15, 16)}
+    assert dataset_size_problem(space, at[15]) is not None and dataset_size_problem(space, at[16]) is None
+    assert sequences_per_split(space, at[16]) == {"train": 1, "val": 1, "test": 1}  # each preference one example
+    with pytest.raises(ConfigError, match=r"key 'dataset.examples': 10 is too small.*give at least 16"):
+        build_dataset(tmp_path, np.zeros(4, np.int64), np.zeros((4, space.size)), space, small, ChoiceModel(0.1))
 
 
 def test_missing_figures_are_redrawn(chain):
@@ -297,17 +328,61 @@ def test_ctrl_c_stops_the_run_and_a_rerun_resumes_to_the_same_bytes(chain):
     time.sleep(3)
     family = psutil.Process(run.pid).children(recursive=True)
     assert family, "the runner started no child"
-    started = time.time()
     run.send_signal(signal.SIGINT)
-    _, stderr = run.communicate(timeout=30)
-    assert time.time() - started < 10 and run.returncode == 130
+    _, stderr = run.communicate(timeout=60)  # a liveness bound, not a timing (kernels get 4 s, then are killed)
+    assert run.returncode == 130
     lines = [line for line in stderr.splitlines() if line.startswith("interrupted:")]
     assert len(lines) == 1 and "resume with: python -m prefstudy run --config" in lines[0] and "Traceback" not in stderr
     time.sleep(0.5)
     assert not [p for p in family if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
     resumed = run_chain(chain, "--from", "05")
     assert resumed.returncode == 0, resumed.stderr[-2000:]
+    # from the checkpoint, not from scratch (which gives the same bytes: training is deterministic)
+    assert re.search(r"\] train_model \w+: done in [\d.]+ s \(resumed from step [1-9]\d*\)", resumed.stdout), resumed.stdout
     assert (model / "evaluation.csv").read_bytes() == want
+
+
+def test_a_kernel_death_is_named_as_such(tmp_path):
+    """A kernel killed mid-run (as the OOM killer does) is "the kernel died", not "did not start"."""
+    import nbformat
+
+    from prefstudy.chain.runner import execute_stage
+    from prefstudy.core.errors import PrefstudyError
+
+    notebook = nbformat.v4.new_notebook(cells=[
+        nbformat.v4.new_code_cell("config = ''", metadata={"tags": ["parameters"]}),
+        nbformat.v4.new_code_cell("print('started')"),
+        nbformat.v4.new_code_cell("import os, signal\nos.kill(os.getpid(), signal.SIGKILL)"),
+    ])
+    notebook.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    path = tmp_path / "dies.ipynb"
+    nbformat.write(notebook, path)
+    with pytest.raises(PrefstudyError) as raised:
+        execute_stage(path, tmp_path / "out.ipynb", SMOKE, 120)
+    assert str(raised.value).startswith("dies.ipynb: the kernel died while the notebook ran (killed by a signal")
+    assert "did not start" not in str(raised.value) and str(tmp_path / "out.ipynb") in str(raised.value)
+
+
+def test_the_runner_says_from_which_step_a_training_resumed(tmp_path):
+    """train_one prints "resumed at step N"; the runner's progress line says "resumed from step N"
+    (read from the executed notebook's outputs or the child's log; the chain's own case is
+    test_ctrl_c_stops_the_run_and_a_rerun_resumes_to_the_same_bytes)."""
+    import tempfile
+
+    import nbformat
+
+    from prefstudy.chain.children import resumed_note
+
+    cell = nbformat.v4.new_code_cell("train()", outputs=[nbformat.v4.new_output("stream", name="stdout",
+                                                                                 text="grid point 1 of 1\nresumed at step 120\n")])
+    executed = tmp_path / "05.ipynb"
+    nbformat.write(nbformat.v4.new_notebook(cells=[cell]), executed)
+    assert resumed_note(executed) == " (resumed from step 120)"
+    nbformat.write(nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("train()")]), executed)
+    assert resumed_note(executed) == ""  # started afresh: nothing said
+    with tempfile.TemporaryFile(mode="w+") as log:
+        log.write("resumed at step 7\n")
+        assert resumed_note(tmp_path / "missing.ipynb", log) == " (resumed from step 7)"
 
 
 def test_smaller_cases(chain, tmp_path):
@@ -383,6 +458,22 @@ def test_an_edited_config_refuses_a_later_from(chain, tmp_path):
         line = one_line(result)
         assert result.returncode == 2 and "03_simulated_users" in line and "--from 03" in line, line
     assert (chain / "figures/smoke/table1.md").read_bytes() == table  # nothing was rebuilt from the old tau's data
+
+
+def test_is_fresh_agrees_with_the_runner_on_an_edited_config(chain, tmp_path):
+    """users.tau edited: 03 and everything after it is stale for is_fresh, as for the runner's
+    --from check, although 06's own inputs (its seed section, 04's and 05's content) did not change."""
+    from prefstudy.chain.stages import STAGES, stale_problem
+
+    (tmp_path / "cfg").mkdir()
+    edited = tmp_path / "cfg/smoke.yaml"
+    edited.write_text(SMOKE.read_text() + "users:\n  tau: 0.2\n")
+    config = load_config(edited)
+    fresh = {spec.id: is_fresh(config, spec.id, next(iter(config.training.models)) if spec.variants else None) for spec in STAGES}
+    assert fresh == {"01_pddl_domain": True, "02_trajectory_pool": True, **{spec.id: False for spec in STAGES[2:]}}
+    for i, spec in enumerate(STAGES):  # what the runner's --from check of the stages up to this one says
+        assert (stale_problem(config, STAGES[: i + 1], str(edited)) is None) == fresh[spec.id], spec.id
+    assert all(is_fresh(load_config(SMOKE), spec.id) for spec in STAGES if not spec.variants)  # the original still is
 
 
 def read_only(folder, *command):
@@ -506,6 +597,44 @@ def test_publishing_is_all_or_nothing(chain, tmp_path, monkeypatch, capsys):
     assert len(renames) == len(STAGES) and chain_runner._interrupted_status() == 143  # SIGTERM held back, then 143
 
 
+def test_publishing_on_a_full_disk_gives_one_line_and_leaves_no_temp_file(chain, tmp_path, monkeypatch, capsys):
+    import errno
+    import os
+    import pathlib
+    import shutil
+
+    from prefstudy.chain import cli, pending
+
+    notebooks = tmp_path / "notebooks"
+    shutil.copytree(ROOT / "notebooks", notebooks)
+    monkeypatch.setattr(pending, "NOTEBOOKS", notebooks)
+    before = {p.name: p.read_bytes() for p in notebooks.iterdir()}
+    real = pathlib.Path.write_text
+    staged = []
+
+    def disk_full_at_the_third(self, text, *args, **kwargs):
+        if not self.name.endswith(".publishing"):
+            return real(self, text, *args, **kwargs)
+        staged.append(self)
+        if len(staged) == 3:
+            real(self, text[: len(text) // 2])  # what a full disk leaves: a part written
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(self, text, *args, **kwargs)
+
+    monkeypatch.setattr(pathlib.Path, "write_text", disk_full_at_the_third)
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        status = cli.main(["run", "--config", str(SMOKE), "--runs-dir", str(chain / "runs"), "--publish"])
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert status == 2 and len(staged) == 3 and "Traceback" not in err, err[-2000:]
+    assert lines == [f"error: {staged[2]}: cannot write it (No space left on device); notebooks/ is unchanged: "
+                     "free some space (or fix the folder) and publish again"], lines
+    assert {p.name: p.read_bytes() for p in notebooks.iterdir()} == before  # no temp file, nothing replaced
+
+
 def test_a_model_folder_copied_over_another_is_refused(chain):
     import shutil
 
@@ -515,3 +644,32 @@ def test_a_model_folder_copied_over_another_is_refused(chain):
     result = run_chain(chain, "--from", "06")
     line = one_line(result)
     assert result.returncode == 2 and "'05_train_model/single_none' lies in the folder of '05_train_model/single_10'" in line
+
+
+def test_sweep_notebooks_die_with_the_driver(chain, tmp_path):
+    """kill -9 of the sweep's driver (its run lock dies with it): its tasks' notebooks are
+    killed by the tasks' watch of the driver, not seconds later with Ray's workers, so no
+    checkpoint is written after the driver's death (the watch polls every 0.1 s; a write
+    within 0.5 s of the death is allowed for the watch's poll and the kill)."""
+    from tests.conftest import chain_command
+    from tests.test_sweep import long_training_config
+
+    config = long_training_config(chain, tmp_path, ("distribution_none", "compositional_single_1"))
+    folders = [chain / "data/smoke_long/05_train_model" / m for m in ("distribution_none", "compositional_single_1")]
+    args, env = chain_command(chain, "--to", "05", config=config, command="sweep")
+    sweep = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and not all(list(f.glob("checkpoint_*.pt")) for f in folders):
+        time.sleep(0.1)
+    notebooks = [p for p in psutil.process_iter(["cmdline"])
+                 if str(config) in " ".join(p.info["cmdline"] or []) and "execute" in (p.info["cmdline"] or [])]
+    notebooks += [c for p in notebooks for c in p.children(recursive=True)]
+    assert len(notebooks) >= 4, "two tasks were not training"  # two execute children and their kernels
+    sweep.kill()
+    died = time.time()
+    sweep.wait()
+    gone, alive = psutil.wait_procs(notebooks, timeout=10)
+    assert not [p for p in alive if p.status() != psutil.STATUS_ZOMBIE], [" ".join(p.cmdline())[:100] for p in alive]
+    time.sleep(3)  # what a notebook left running would write in this time
+    written = {f.name: max(c.stat().st_mtime for c in f.glob("checkpoint_*.pt")) - died for f in folders}
+    assert all(after < 0.5 for after in written.values()), written

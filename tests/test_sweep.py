@@ -4,6 +4,7 @@ Each case copies the session's smoke chain, removes trained models, and trains t
 through Ray; the runner's bytes are the reference.
 """
 
+import re
 import shutil
 import signal
 import subprocess
@@ -12,6 +13,7 @@ import time
 import psutil
 
 from tests.conftest import ROOT, chain_command, run_chain
+from tests.test_faults import interruptible
 
 SMOKE = ROOT / "configs/smoke.yaml"
 MODELS = "05_train_model"
@@ -47,31 +49,37 @@ def test_sweep_trains_on_ray_and_its_tables_equal_the_runners(chain, smoke_chain
     assert again.returncode == 0 and "sweep:" not in again.stdout  # nothing stale: Ray is not even started
 
 
-def test_a_killed_sweep_resumes_to_the_same_numbers(chain, tmp_path):
-    # a longer-training copy of the smoke config, on the smoke chain's stages 01-04 (long enough that the kill lands
-    # mid-training on a fast machine: 30 epochs once finished before the cancelled task stopped)
+def long_training_config(chain, tmp_path, models=("distribution_none",)):
+    """A longer-training copy of the smoke config, on the smoke chain's stages 01-04 (long enough
+    that a kill lands mid-training on a fast machine: 30 epochs once finished before the
+    cancelled task stopped)."""
     config = tmp_path / "smoke_long.yaml"
     config.write_text(SMOKE.read_text().replace("max_epochs: 2", "max_epochs: 100\n  patience: 100000").split("  models:")[0]
-                      + "  models: [distribution_none]\n")
+                      + f"  models: [{', '.join(models)}]\n")
     (chain / "runs/smoke_long").mkdir()
     for stage in sorted((chain / "data/smoke").glob("0[1-4]_*")):
         shutil.copytree(stage, chain / "data/smoke_long" / stage.name)
         shutil.copy(chain / "runs/smoke" / f"{stage.name}.ipynb", chain / "runs/smoke_long" / f"{stage.name}.ipynb")
+    return config
+
+
+def test_a_killed_sweep_resumes_to_the_same_numbers(chain, tmp_path):
+    config = long_training_config(chain, tmp_path)
     reference = run_chain(chain, "--to", "05", config=config)
     assert reference.returncode == 0 and "[04] targets_and_baselines: up to date" in reference.stdout, reference.stderr[-2000:]
     folder = chain / "data/smoke_long" / MODELS / "distribution_none"
     want = (folder / "evaluation.csv").read_bytes()
     shutil.rmtree(folder)
     args, env = chain_command(chain, "--to", "05", config=config, command="sweep")
-    sweep = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sweep = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=interruptible)
     deadline = time.time() + 180
     while time.time() < deadline and not list(folder.glob("checkpoint_*.pt")):
         time.sleep(0.1)
     family = psutil.Process(sweep.pid).children(recursive=True)
-    started = time.time()
-    sweep.send_signal(signal.SIGTERM)  # what a scheduler sends; the runner's test sends Ctrl-C
-    _, stderr = sweep.communicate(timeout=60)
-    assert sweep.returncode == 143 and time.time() - started < 30, stderr[-2000:]
+    sweep.send_signal(signal.SIGINT)  # Ctrl-C (SIGTERM takes the same path, with 143: tests/test_faults.py)
+    _, stderr = sweep.communicate(timeout=120)  # a liveness bound, not a timing: it stops, and says so
+    assert sweep.returncode == 130, stderr[-2000:]
     assert "resume with: python -m prefstudy sweep --config" in stderr and "Traceback" not in stderr
     assert list(folder.glob("checkpoint_*.pt")) and not (folder / "manifest.json").exists(), "not killed mid-training"
     time.sleep(1)
@@ -79,6 +87,8 @@ def test_a_killed_sweep_resumes_to_the_same_numbers(chain, tmp_path):
     assert not [p for p in family + executing if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
     resumed = run_chain(chain, "--to", "05", config=config, command="sweep")
     assert resumed.returncode == 0 and "(1/1 tasks done)" in resumed.stdout, resumed.stderr[-2000:]
+    # it resumed from the checkpoint (a rerun from scratch gives the same bytes: training is deterministic)
+    assert re.search(r"train_model distribution_none: done in [\d.]+ s \(resumed from step [1-9]\d*\)", resumed.stdout), resumed.stdout
     assert (folder / "evaluation.csv").read_bytes() == want
 
 

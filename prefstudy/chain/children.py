@@ -3,7 +3,9 @@ session of its own (so that Ctrl-C reaches the runner alone), and how they are s
 
 from __future__ import annotations
 
+import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -39,12 +41,41 @@ def execute_error(log: IO[str], returncode: int) -> str:
     return f"exited with status {returncode}" + (f" ({lines[-1][:300]})" if lines else "")
 
 
+RESUMED = re.compile(r"resumed at step (\d+)")  # what train_one prints when it resumes from a checkpoint
+
+
+def resumed_step(executed: Path, log: IO[str] | None = None) -> int | None:
+    """The step a training notebook resumed at ("resumed at step N" in its executed copy's
+    outputs or in the child's log, the last such line), or None when it started afresh."""
+    texts = []
+    try:
+        cells = json.loads(Path(executed).read_text()).get("cells", [])
+    except (OSError, ValueError):
+        cells = []
+    for cell in cells:
+        for output in cell.get("outputs", []):
+            text = output.get("text") or output.get("data", {}).get("text/plain") or ""
+            texts.append("".join(text) if isinstance(text, list) else str(text))
+    if log is not None:
+        log.seek(0)
+        texts.append(log.read())
+    found = [int(m) for text in texts for m in RESUMED.findall(text)]
+    return found[-1] if found else None
+
+
+def resumed_note(executed: Path, log: IO[str] | None = None) -> str:
+    """`` (resumed from step N)`` for a progress line, or nothing."""
+    step = resumed_step(executed, log)
+    return "" if step is None else f" (resumed from step {step})"
+
+
 class Child:
     """One notebook executing in a child process (its own session)."""
 
     def __init__(self, label: str, variant: str | None, args: list[str]) -> None:
         self.label = label
         self.variant = variant
+        self.output = Path(args[1])  # the executed copy
         self.started = time.perf_counter()
         self.process, self.log = start_execute(args)
 
@@ -80,6 +111,19 @@ def stop_trees(pids: list[int]) -> None:
         except psutil.NoSuchProcess:
             pass
     psutil.wait_procs(alive, timeout=2)
+
+
+def kill_trees(pids: list[int]) -> None:
+    """SIGKILL every process of these trees at once (no clean-up: nothing may write any more)."""
+    import psutil
+
+    processes = [p for pid in pids for p in _descendants(pid)]
+    for p in processes:
+        try:
+            p.kill()
+        except psutil.NoSuchProcess:
+            pass
+    psutil.wait_procs(processes, timeout=2)
 
 
 def stop_children(children: list[Child]) -> None:

@@ -53,6 +53,19 @@ def default_variant(spec) -> str | None:
     return source.split('model: str = "')[1].split('"')[0]
 
 
+def _write_staged(temporary: Path, text: str) -> None:
+    """Write one notebook beside its target.
+
+    Raises:
+        PrefstudyError: naming the file when it cannot be written (a full disk, say).
+    """
+    try:
+        temporary.write_text(text)
+    except OSError as error:
+        raise PrefstudyError(f"{temporary}: cannot write it ({error.strerror}); notebooks/ is unchanged: "
+                             "free some space (or fix the folder) and publish again") from None
+
+
 def publish(runs_dir: Path, stages: list) -> None:
     """Copy the executed notebooks back to ``notebooks/`` as a set: all are checked and written
     beside their targets first, then renamed over them with Ctrl-C and SIGTERM held back, so
@@ -68,8 +81,8 @@ def publish(runs_dir: Path, stages: list) -> None:
                 raise PrefstudyError(f"{executed}: its execution failed; fix the error and run again before --publish")
             target = pending.NOTEBOOKS / spec.notebook
             temporary = target.with_name(f".{target.name}.publishing")
-            temporary.write_text(json.dumps(publishable(json.loads(executed.read_text())), indent=1, ensure_ascii=False) + "\n")
-            staged.append((temporary, target))
+            staged.append((temporary, target))  # before writing: a write that fails half-way is removed too
+            _write_staged(temporary, json.dumps(publishable(json.loads(executed.read_text())), indent=1, ensure_ascii=False) + "\n")
         held: list[int] = []  # Ctrl-C and SIGTERM wait until every notebook is renamed
         previous = {s: signal.signal(s, lambda signum, frame: held.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
         try:

@@ -132,6 +132,17 @@ def check_roots() -> None:
             raise PrefstudyError(f"{variable}={root}: not a folder; point it at a folder (it is created if missing) or unset it")
 
 
+def refuse_small_dataset(config, config_path: Path) -> None:
+    """Refuse, before any stage, a ``dataset.examples`` too small to give every preference of
+    every split an example (one line naming the key and the smallest size that does)."""
+    from ..data.dataset import dataset_size_problem
+    from ..planning.preferences import preference_space
+
+    problem = dataset_size_problem(preference_space(config), config)
+    if problem is not None:
+        raise PrefstudyError(f"{config_path}: {problem}")
+
+
 def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int, done: list[str]) -> None:
     """Run the stale variants of one stage, ``training.parallel`` at a time for models."""
     todo = stale_variants(config, spec, config_path, runs_dir, force, cell_timeout_s)
@@ -180,6 +191,7 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
     config_path = resolved.relative_to(PROJECT_ROOT) if resolved.is_relative_to(PROJECT_ROOT) else resolved
     done: list[str] = []
     check_roots()
+    refuse_small_dataset(config, config_path)
     # --from N: every stage before N must be fresh for this config, or N would be built on
     # another version's data
     problem = stale_problem(config, [s for s in STAGES if s.number < stages[0].number], str(config_path))

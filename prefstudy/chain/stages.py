@@ -232,8 +232,30 @@ def upstream_problem(config: StudyConfig, spec: StageSpec) -> str | None:
 
 
 def is_fresh(config: StudyConfig, stage: str, variant: str | None = None) -> bool:
-    spec = stage_spec(stage)
-    return manifest_is_fresh(config.name, _stage_key(spec, variant), input_hash(stage_inputs(config, spec, variant)))
+    """Whether the stage's recorded artifacts were made from what ``config`` now gives, and so
+    were those of every stage upstream of it (as the runner's ``--from`` check demands: an
+    edited ``users.tau`` makes 03 stale, and with it 06, whose own inputs hold no ``users``)."""
+    return _fresh(config, stage_spec(stage), variant, {})
+
+
+def _fresh(config: StudyConfig, spec: StageSpec, variant: str | None, memo: dict[str, bool]) -> bool:
+    key = _stage_key(spec, variant)
+    if key not in memo:
+        own = manifest_is_fresh(config.name, key, input_hash(stage_inputs(config, spec, variant)))
+        memo[key] = own and all(_upstream_fresh(config, STAGE_BY_ID[name], memo) for name in spec.upstream)
+    return memo[key]
+
+
+def _upstream_fresh(config: StudyConfig, spec: StageSpec, memo: dict[str, bool]) -> bool:
+    """Every variant of an upstream stage is fresh; a model not trained yet does not count
+    (tables are drawn from the models trained so far, as in :func:`stale_problem`)."""
+    for variant in variant_names(config, spec):
+        key = _stage_key(spec, variant)
+        if spec.variants and read_manifest(config.name, key) is None and manifest_problem(config.name, key) is None:
+            continue
+        if not _fresh(config, spec, variant, memo):
+            return False
+    return True
 
 
 def stage_outcome(config: StudyConfig, stage: str, variant: str | None = None) -> tuple[bool, list[str]]:

@@ -27,6 +27,34 @@ from ..core.errors import PrefstudyError
 from .stages import is_fresh
 
 CANCEL_WAIT_S = 10.0  # how long cancelled tasks get to stop their notebooks (runner.STOP_GRACE_S, and some)
+# A task's notebook writes under the driver's run lock: a task on the driver's node watches the
+# driver and kills its notebook within POLL_S (and the kill) of the driver's death, where Ray's
+# own clean-up of a dead driver's workers takes seconds.
+DRIVER_ENV = "PREFSTUDY_SWEEP_DRIVER"  # "host pid start-time" of the sweep's driver
+POLL_S = 0.1
+
+
+def driver_identity() -> str:
+    """This process as a task's notebook watches it: host, PID and start time (a reused PID is not it)."""
+    import psutil
+
+    return f"{socket.gethostname()} {os.getpid()} {psutil.Process().create_time():.3f}"
+
+
+def driver_alive(identity: str) -> bool:
+    """Whether the driver named by :func:`driver_identity` still runs; True when it is on
+    another node (this node cannot see it; Ray stops a dead driver's tasks there) or unnamed."""
+    import psutil
+
+    host, _, rest = identity.partition(" ")
+    pid, _, created = rest.partition(" ")
+    if host != socket.gethostname() or not pid.isdigit():
+        return True
+    try:
+        process = psutil.Process(int(pid))
+        return process.status() != psutil.STATUS_ZOMBIE and f"{process.create_time():.3f}" == created
+    except psutil.NoSuchProcess:
+        return False
 
 
 def execute_task(args: list[str], env: dict[str, str], root: str) -> tuple[int, str, float]:
@@ -36,7 +64,7 @@ def execute_task(args: list[str], env: dict[str, str], root: str) -> tuple[int, 
         The exit status, the child's last ``error:`` line (empty when it succeeded), and the
         seconds it ran.
     """
-    from .children import execute_error, start_execute, stop_trees
+    from .children import execute_error, kill_trees, start_execute, stop_trees
 
     host = socket.gethostname()
     for path in (root, env[DATA_ROOT_ENV]):
@@ -44,10 +72,15 @@ def execute_task(args: list[str], env: dict[str, str], root: str) -> tuple[int, 
             return 2, f"node {host}: {path} does not exist there; each node needs the project and the data at the same path", 0.0
     started = time.perf_counter()
     process, log = start_execute(args, {**os.environ, **env}, root)
+    driver = env.get(DRIVER_ENV, "")
     try:
         # ray.cancel interrupts this thread between bytecodes, not inside a blocking wait: poll
         while process.poll() is None:
-            time.sleep(0.2)
+            time.sleep(POLL_S)
+            if not driver_alive(driver):  # the driver was killed: its lock is gone, so write no more
+                kill_trees([process.pid])
+                process.wait()
+                return 1, "the sweep's driver died; its notebook was killed", time.perf_counter() - started
     except KeyboardInterrupt:  # ray.cancel: stop the notebook and its kernel before giving up the worker
         stop_trees([process.pid])
         process.wait()
@@ -99,6 +132,7 @@ def ray_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell
     """
     import ray
 
+    from .children import resumed_note
     from .pending import missing_artifacts, stale_variants
 
     todo = stale_variants(config, spec, config_path, runs_dir, force, cell_timeout_s)
@@ -109,7 +143,7 @@ def ray_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell
     where = connect(config, address)
     print(f"[{spec.number}] sweep: {len(todo)} training task(s) on {where}; {finished} of {total} up to date", flush=True)
     env = {DATA_ROOT_ENV: str(data_root()), FIGURES_ROOT_ENV: str(figures_root()),
-           "MPLBACKEND": os.environ.get("MPLBACKEND", "agg")}
+           "MPLBACKEND": os.environ.get("MPLBACKEND", "agg"), DRIVER_ENV: driver_identity()}
     task = ray.remote(execute_task).options(num_cpus=config.training.threads,
                                             num_gpus=1 if config.training.device == "cuda" else 0, max_retries=0)
     labels = {task.remote(args, env, str(PROJECT_ROOT)): (label, variant) for label, variant, args in todo}
@@ -131,7 +165,9 @@ def ray_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell
                 status, error = 1, missing_artifacts(config, spec)
             if status == 0:
                 done.append(label)
-                print(f"[{spec.number}] {label}: done in {seconds:.1f} s ({finished}/{total} tasks done)", flush=True)
+                output = next(Path(args[1]) for name, _, args in todo if name == label)
+                print(f"[{spec.number}] {label}: done in {seconds:.1f} s{resumed_note(output)} ({finished}/{total} tasks done)",
+                      flush=True)
             else:
                 failed.append(f"{variant}: {error}")
                 print(f"[{spec.number}] {label}: FAILED: {error} ({finished}/{total} tasks done)", flush=True)

@@ -32,7 +32,7 @@ import pandas as pd
 
 from ..core.artifacts import atomic_save_npz, atomic_write_json, load_npz
 from ..core.config import HEADLINE_SPLIT, StudyConfig
-from ..core.errors import ArtifactError
+from ..core.errors import ArtifactError, ConfigError
 from ..planning.preferences import PreferenceSpace
 from .users import ChoiceModel, noise_free_choices, sample_choices
 
@@ -112,6 +112,33 @@ def sequences_per_split(space: PreferenceSpace, config: StudyConfig) -> dict[str
     }
 
 
+def _unclamped_sequences(space: PreferenceSpace, config: StudyConfig, examples: int) -> dict[str, int]:
+    d = config.dataset
+    disjoint = [s.stop - s.start for s in _cut(space.size, d.fractions)]
+    return {name: round(frac * examples / (max(1, p) * d.replicates)) for name, frac, p in zip(SPLITS, d.fractions, disjoint)}
+
+
+def smallest_examples(space: PreferenceSpace, config: StudyConfig) -> int:
+    """The smallest ``dataset.examples`` that gives every split at least one sequence, so that
+    every preference of every split (the test split's included) has an example."""
+    examples = 1
+    while min(_unclamped_sequences(space, config, examples).values()) < 1:
+        examples += 1
+    return examples
+
+
+def dataset_size_problem(space: PreferenceSpace, config: StudyConfig) -> str | None:
+    """One line naming ``dataset.examples`` when it is too small for the split to give every
+    preference of every split an example (it would be rounded up in silence), else None."""
+    examples = config.dataset.examples
+    short = [name for name, n in _unclamped_sequences(space, config, examples).items() if n < 1]
+    if not short:
+        return None
+    return (f"key 'dataset.examples': {examples} is too small: split {short[0]} would get no query sequence, so its "
+            f"preferences would have no example; give at least {smallest_examples(space, config)} "
+            f"(with {space.size} preferences and dataset.replicates {config.dataset.replicates})")
+
+
 def split_queries(split: int, pairs: np.ndarray, n_sequences: int, config: StudyConfig) -> np.ndarray:
     """A split's query sequences, shape (n_seq, L, 2): L pairs each, each shown in a random order."""
     L = config.dataset.queries
@@ -178,7 +205,14 @@ def build_split(
 
 def build_dataset(folder: Path, pool_episode_index: np.ndarray, costs: np.ndarray, space: PreferenceSpace, config: StudyConfig,
                   choice: ChoiceModel) -> dict[str, dict]:
-    """Build and save all three splits and ``choice_model.json``; returns per-split sizes."""
+    """Build and save all three splits and ``choice_model.json``; returns per-split sizes.
+
+    Raises:
+        ConfigError: naming ``dataset.examples`` when it is too small for every split.
+    """
+    problem = dataset_size_problem(space, config)
+    if problem is not None:
+        raise ConfigError(f"configs/{config.name}.yaml: {problem}")
     preferences = split_preferences(space, config)
     n_seq = sequences_per_split(space, config)
     atomic_write_json(folder / "choice_model.json", dataclasses.asdict(choice))
