@@ -35,7 +35,54 @@ def toy_study(write_config, text="dataset:\n  examples: 3000\n"):
     return config, space, costs, np.repeat(np.arange(3), 12)
 
 
+PRE_KAPPA = "3a2dcff"  # the last commit before kappa existed
+PRE_KAPPA_BUILD = """
+import hashlib, json, sys
+from pathlib import Path
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from prefstudy.config import load_config
+from prefstudy.dataset import SPLITS, build_dataset
+from prefstudy.preferences import preference_space
+out = Path(sys.argv[2])
+(out / "k1.yaml").write_text("dataset:\\n  examples: 3000\\n")
+config = load_config(out / "k1.yaml")
+space = preference_space(config)
+costs = np.round(np.random.default_rng(0).uniform(-1, 1, size=(36, space.size)) * 5) / 5
+build_dataset(out, np.repeat(np.arange(3), 12), costs, space, config)
+digests = {}
+for name in SPLITS:
+    arrays = np.load(out / f"{name}.npz")
+    digests.update({f"{name}/{k}": hashlib.sha256(arrays[k].tobytes()).hexdigest() for k in arrays.files})
+print(json.dumps(digests))
+"""
+
+
+def pre_kappa_digests(folder: Path) -> dict[str, str]:
+    """The toy study's integer arrays as the code before kappa builds them: that commit's
+    package, from git, run in a process of its own."""
+    import io
+    import json
+    import subprocess
+    import sys
+    import tarfile
+
+    root = Path(__file__).resolve().parent.parent
+    archive = subprocess.run(["git", "-C", str(root), "archive", PRE_KAPPA, "prefstudy"], capture_output=True)
+    if archive.returncode != 0:
+        pytest.skip(f"commit {PRE_KAPPA} (the code before kappa) is not in this clone's history")
+    tarfile.open(fileobj=io.BytesIO(archive.stdout)).extractall(folder / "code", filter="data")
+    (folder / "data").mkdir()
+    built = subprocess.run([sys.executable, "-c", PRE_KAPPA_BUILD, str(folder / "code"), str(folder / "data")],
+                           capture_output=True, text=True, timeout=600, cwd=folder)
+    assert built.returncode == 0, built.stderr[-2000:]
+    return json.loads(built.stdout.splitlines()[-1])
+
+
 def test_kappa_one_reproduces_the_data_from_before_kappa(tmp_path, write_config):
+    """kappa = 1 gives byte for byte the integer arrays that the code before kappa (commit
+    3a2dcff, run from git) gives; the pinned reference holds the same digests, and the exact
+    posterior the reference recorded."""
     config, space, costs, episode_index = toy_study(write_config)
     build_dataset(tmp_path, episode_index, costs, space, config, ChoiceModel(0.1, 1.0))
     reference = np.load(REFERENCE)
@@ -44,7 +91,9 @@ def test_kappa_one_reproduces_the_data_from_before_kappa(tmp_path, write_config)
     for name in SPLITS:
         arrays = np.load(tmp_path / f"{name}.npz")
         found.update({f"{name}/{k}": hashlib.sha256(arrays[k].tobytes()).hexdigest() for k in arrays.files})
-    assert [k for k in wanted if found.get(k) != wanted[k]] == [] and set(found) == set(wanted)
+    before_kappa = pre_kappa_digests(tmp_path / "pre_kappa")
+    assert set(before_kappa) == set(wanted) and [k for k in before_kappa if found.get(k) != before_kappa[k]] == []
+    assert before_kappa == wanted  # the pinned reference is the code-before-kappa's data
     test = load_split(tmp_path, "test")
     posterior = exact_posterior(np.asarray(test.queries), np.asarray(test.example_sequence), np.asarray(test.choices(1.0)),
                                 costs, 1.0, load_choice_model(tmp_path))
@@ -101,8 +150,21 @@ def test_pr_expectation_counts_the_fallback():
 
 
 def test_the_paper_pr_file_names_its_source():
+    """Every row of the PR reference names the paper's Table I, column PR (the first in full),
+    and its numbers are the PR cells of the paper's Table I file."""
+    import csv
+
+    from prefstudy.data.calibration import PAPER_PR
+    from prefstudy.evaluation.paper import paper_table1
+
+    with open(PAPER_PR, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 8 and all(r["source"].startswith("Narcomey et al.") and "Table I, column PR" in r["source"] for r in rows)
+    assert "Learning Human Preferences Over Robot Behavior as Soft Planning Constraints" in rows[0]["source"]
+    table = paper_table1()
     target = paper_pr()
-    assert target[("TPR", "10")] == 0.53 and target[("AOR", "0.5")] == 0.07 and len(target) == 8
+    assert target == {(r.metric, r.beta_eval): r.paper for r in table[table.model == "PR"].itertuples()}
+    assert target[("TPR", "10")] == 0.53 and target[("AOR", "0.5")] == 0.07
 
 
 def test_single_target_and_distribution_share_their_expected_gradient(tmp_path, write_config):

@@ -14,6 +14,8 @@ from tests.conftest import ROOT, run_chain
 
 
 def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
+    import pandas as pd
+
     tmp, _ = smoke_chain
     monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))
     monkeypatch.setenv("PREFSTUDY_FIGURES", str(tmp / "figures"))
@@ -44,7 +46,14 @@ def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
     assert table["models_trained"] == 11 and table["cells"] == 8 * 15  # the paper's models; ours sit in table1_extension
     assert "Compositional Single Target (ext.)" in (tmp / "data/smoke/06_results_table/table1_extension.md").read_text()
     closed = read_manifest("smoke", "08_closed_loop")["summary"]
-    assert closed["validated_plans"] > 0 and 0 <= closed["symk_agreement"] <= 1
+    assert closed["validated_plans"] > 0
+    # SymK plans the expected-cost problem over every plan, the pool's argmin over the pool's: never worse;
+    # the agreement is the share of answered problems where the two objectives are equal (recomputed here)
+    sample = pd.read_csv(tmp / "data/smoke/08_closed_loop/symk_sample.csv")
+    answered = sample[~sample["timed out"].astype(bool)]
+    assert len(answered) > 0 and (answered["SymK objective"] <= answered["pool argmin objective"] + 1e-9).all()
+    agree = (answered["SymK objective"] - answered["pool argmin objective"]).abs() < 1e-9
+    assert closed["symk_agreement"] == round(float(agree.mean()), 3)
     assert set(closed["expected_le_map"]) == {"none", "10", "1", "0.5"}
 
 

@@ -9,10 +9,14 @@ from tests.conftest import ROOT
 
 
 def test_shipped_configs_load():
+    """Every config under configs/ loads (a key renamed in the code would refuse an old one),
+    under the name of its file; smoke, default and paper keep the paper's three sub-preferences."""
+    paths = sorted((ROOT / "configs").glob("*.yaml"))
+    assert len(paths) >= 31
+    for path in paths:
+        assert load_config(path).name == path.stem, path.name
     for name in ("smoke", "default", "paper"):
-        config = load_config(ROOT / "configs" / f"{name}.yaml")
-        assert config.name == name
-        assert len(config.preferences) == 3
+        assert len(load_config(ROOT / "configs" / f"{name}.yaml").preferences) == 3
 
 
 @pytest.mark.parametrize(
@@ -76,17 +80,37 @@ def test_the_ground_floor_names_the_kitchen_as_the_planning_layer_does():
     assert FEATURE_NAMES == tuple(FEATURES) and RECEPTACLE_NAMES == RECEPTACLES
 
 
-def test_the_ground_floor_imports_nothing_else_of_the_package():
+def core_imports_of_the_package(source: str) -> list[str]:
+    """What a module of prefstudy/core imports of the package outside core, as written: a
+    relative import that climbs out of core (``from .. import x``, ``from ..planning import x``)
+    or an absolute one (``import prefstudy.x``, ``from prefstudy.x import y``). The package's
+    ``__version__`` (its root's only content) is allowed."""
     import ast
+
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and node.level >= 2:
+            names = [a.name for a in node.names]
+            if node.level > 2 or node.module is not None or names != ["__version__"]:
+                found.append(f"from {'.' * node.level}{node.module or ''} import {', '.join(names)}")
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and (node.module or "").split(".")[0] == "prefstudy":
+            found.append(f"from {node.module} import ...")
+        elif isinstance(node, ast.Import):
+            found += [f"import {a.name}" for a in node.names if a.name.split(".")[0] == "prefstudy"]
+    return found
+
+
+def test_the_ground_floor_imports_nothing_else_of_the_package():
     from pathlib import Path
 
     core = Path(__file__).resolve().parent.parent / "prefstudy/core"
-    for path in core.glob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.level:
-                assert node.level == 1 or (node.level == 2 and node.module is None), f"{path.name} imports {node.module}"
-            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-                assert not node.module.startswith("prefstudy"), f"{path.name} imports {node.module}"
+    assert {path.name: core_imports_of_the_package(path.read_text()) for path in core.glob("*.py")} == \
+        {path.name: [] for path in core.glob("*.py")}
+    # each way out of core is caught, inside a function too
+    for escape in ("from .. import planning", "from ..planning import kitchen", "from ... import x", "import prefstudy.planning",
+                   "import prefstudy", "from prefstudy.planning.kitchen import FEATURES", "import os, prefstudy.data as d"):
+        assert core_imports_of_the_package(f"def f():\n    {escape}\n") != [], escape
+    assert core_imports_of_the_package("from .. import __version__\nfrom .errors import ConfigError\nimport os\n") == []
 
 
 def test_a_training_seed_retrains_on_the_same_data(write_config):

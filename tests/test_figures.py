@@ -105,7 +105,11 @@ def test_summary_text_is_one_line_per_key():
 def test_seen_unseen_says_so_when_no_test_preference_was_seen():
     rows = pd.DataFrame({"model": ["m", "m"], "beta_eval": ["none", "none"], "metric": ["TPR seen", "TPR unseen"],
                          "estimate": [np.nan, 0.2]})
-    assert isinstance(seen_unseen(rows), str)
+    said = seen_unseen(rows)
+    assert isinstance(said, str) and said.startswith("No test preference occurs in training under this split")
+    assert "*TPR unseen* equals TPR" in said and "*TPR seen* is undefined" in said
+    seen = seen_unseen(rows.assign(estimate=[0.4, 0.2]))  # a seen test preference: the table, not the sentence
+    assert not isinstance(seen, str) and seen.loc["m"].tolist() == [0.4, 0.2]
 
 
 def test_table1_html_has_every_cell_and_its_interval():

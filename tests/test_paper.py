@@ -1,11 +1,10 @@
 """The paper's Table I as reference data, and the agreement measures (issue 23)."""
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from prefstudy.data.calibration import paper_pr
-from prefstudy.evaluation.paper import PAPER_MODELS, agreement, paper_table1, spearman, versus_paper
+from prefstudy.evaluation.paper import PAPER_MODELS, agreement, agreement_table, paper_table1, spearman, versus_paper
 
 
 def test_the_reference_table_has_the_papers_96_cells_in_its_layout():
@@ -34,7 +33,9 @@ def test_agreement_over_the_model_cells_only():
     assert stats["PR_mean_abs_delta"] == pytest.approx(0.1)
     one = versus_paper(cells[cells.model.isin(["single_none", "PR"])], paper)
     assert agreement(one)["model_cells"] == 8
-    assert isinstance(pd.DataFrame([agreement(one)]), pd.DataFrame)
+    table = agreement_table({"one model": one, "all": versus_paper(cells, paper)})  # a row per reading, as notebook 06 shows it
+    assert list(table.index) == ["one model", "all"] and table.index.name == "reading"
+    assert table["model_cells"].tolist() == [8, 88] and table["PR_mean_abs_delta"].tolist() == pytest.approx([0.1, 0.1])
 
 
 def test_claims_are_read_on_the_papers_own_table():

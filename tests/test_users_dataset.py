@@ -187,7 +187,7 @@ def test_split_examples_assigns_examples_at_random_and_its_overlap_is_measured(t
     """split: examples (the leaky diagnosis): all preferences and sequences everywhere, the
     grid's examples cut 60/20/20 at random; the share of test examples whose (queries, answers)
     occur in train is measured (and is 0 under the disjoint-pair readings)."""
-    from prefstudy.data.dataset import seen_in_train, sequences_per_split, split_table
+    from prefstudy.data.dataset import sequences_per_split, split_table
 
     space = preference_space(load_config(write_config("seed: 0\n", "s")))
     episode_index = np.repeat(np.arange(3), 12)
@@ -210,6 +210,13 @@ def test_split_examples_assigns_examples_at_random_and_its_overlap_is_measured(t
             test_sequences = set(parts["test"].example_sequence.tolist())
             assert len(test_sequences & set(parts["train"].example_sequence.tolist())) > 0.9 * len(test_sequences)
             assert table.loc["test", "share of examples"] == pytest.approx(0.2, abs=0.01)
-        measured = seen_in_train(parts["train"], parts["test"], None)
-        assert shares[split]["test"] == pytest.approx(measured.mean()) and shares[split]["train"] == 1.0
+        train_keys = set(_queries_and_answers(parts["train"]))  # counted by hand, not by seen_in_train
+        by_hand = np.mean([key in train_keys for key in _queries_and_answers(parts["test"])])
+        assert shares[split]["test"] == pytest.approx(by_hand) and shares[split]["train"] == 1.0
     assert shares["pairs"]["test"] == 0.0 and shares["examples"]["test"] > 0  # measured: how large depends on the costs
+
+
+def _queries_and_answers(part):
+    """Each example's (queries, noise-free answers) as a plain tuple."""
+    queries, answers = np.asarray(part.example_queries()), np.asarray(part.choices(None))
+    return [(tuple(queries[m].ravel().tolist()), tuple(answers[m].tolist())) for m in range(len(part))]
