@@ -3,6 +3,7 @@
 or Playwright is missing — `make test` installs both first."""
 
 import json
+import os
 import shutil
 import socket
 import subprocess
@@ -59,7 +60,9 @@ CHECK = """async () => {
   return problems;
 }"""
 SIZES = {"1600x1000": (1600, 1000), "1366x768": (1366, 768)}
-SCREENSHOTS = ROOT / "runs/screenshots"  # the test's artifacts (not committed; runs/ is ignored)
+# The test's screenshots, never over a committed figure (runs/ is ignored); PREFSTUDY_SCREENSHOTS names
+# another folder (figures/default/ for the README's notebook06_table1.png, on purpose).
+SCREENSHOTS = Path(os.environ.get("PREFSTUDY_SCREENSHOTS") or ROOT / "runs/test-artifacts")
 
 
 def wait_until_serving(url: str, seconds: float = 60.0) -> bool:
@@ -85,10 +88,9 @@ def lab(tmp_path_factory):
     """JupyterLab on a free loopback port, no token, serving a copy of notebooks/."""
     root = tmp_path_factory.mktemp("lab")
     shutil.copytree(ROOT / "notebooks", root / "notebooks")
-    fixture = json.loads(NOTEBOOKS[0].read_text())
-    fixture["cells"] = [fixture["cells"][0], *fault_cells()]
     (root / "faults").mkdir()  # apart from notebooks/, so the file browser in the screenshots lists only the chain's
-    (root / "faults/faults.ipynb").write_text(json.dumps(fixture))
+    for name, notebook in fault_notebooks(json.loads(NOTEBOOKS[0].read_text())).items():
+        (root / "faults" / name).write_text(json.dumps(notebook))
     port = free_port()
     server = subprocess.Popen(
         [sys.executable, "-m", "jupyter", "lab", "--no-browser", f"--port={port}", "--ServerApp.ip=127.0.0.1", "--allow-root",
@@ -108,9 +110,28 @@ def lab(tmp_path_factory):
     server.wait(timeout=20)
 
 
+def fault_notebooks(first: dict) -> dict[str, dict]:
+    """Notebooks with what the check must catch, each a copy of ``first`` (a committed notebook):
+    ``faults.ipynb``, its heading then :func:`fault_cells`; ``no_heading.ipynb``, whose first
+    cell is a markdown paragraph; ``modified_on_open.ipynb``, whose kernelspec is not the one
+    JupyterLab writes (so that it rewrites it on open, and marks the notebook modified)."""
+    import copy
+
+    faults = copy.deepcopy(first)
+    faults["cells"] = [first["cells"][0], *fault_cells()]
+    no_heading = copy.deepcopy(first)
+    no_heading["cells"] = [{"cell_type": "markdown", "id": "plain", "metadata": {}, "source": ["A paragraph, no heading."]},
+                           *first["cells"][1:3]]
+    modified = copy.deepcopy(first)
+    modified["cells"] = first["cells"][:2]
+    modified["metadata"]["kernelspec"] = {"display_name": "Another Python", "language": "python", "name": "python3"}
+    return {"faults.ipynb": faults, "no_heading.ipynb": no_heading, "modified_on_open.ipynb": modified}
+
+
 def fault_cells() -> list[dict]:
     """What the check must catch: a 100-row DataFrame cut to "..." by pandas, a table far wider
-    than any window, a stderr output, and a cell that saves a figure but shows none."""
+    than any window, a stderr output, a cell that saves a figure but shows none, and an image
+    that cannot load (its PNG is not one)."""
     import pandas as pd
 
     frame = pd.DataFrame({"a": range(100), "b": range(100)})
@@ -127,7 +148,9 @@ def fault_cells() -> list[dict]:
 
     return [cell(1, "frame", [html(1, cut)]), cell(2, "wide", [html(2, wide)]),
             cell(3, "noisy()", [{"output_type": "stream", "name": "stderr", "text": ["100%|##########| 3/3\n"]}]),
-            cell(4, "save_figure(fig, figures / 'x.png')", [])]
+            cell(4, "save_figure(fig, figures / 'x.png')", []),
+            cell(5, "broken", [{"output_type": "display_data", "metadata": {},
+                                "data": {"image/png": "bm90IGEgcG5nIGF0IGFsbA==", "text/plain": "figure"}}])]
 
 
 def expected_counts(path: Path) -> tuple[int, int]:
@@ -151,6 +174,14 @@ def open_notebook(browser, url: str, path: Path, size: tuple[int, int] = (1600, 
     page = browser.new_page(viewport={"width": size[0], "height": size[1]})
     page.goto(f"{url}/lab/tree/{folder}/{path.name}?reset", wait_until="domcontentloaded")  # ?reset: no other notebook open
     page.wait_for_function(f"() => ({CURRENT})?.querySelectorAll('.jp-Cell').length >= {cells}", timeout=90_000)
+    # a markdown first cell is there before it is rendered (on a busy machine, seconds before): wait until its
+    # rendered text is visible, so that the check reads the heading, not an empty cell (a code cell: at once)
+    page.wait_for_function(f"""() => {{
+      const first = ({CURRENT}).querySelector('.jp-Cell');
+      if (!first.classList.contains('jp-MarkdownCell')) return true;
+      const shown = first.querySelector('.jp-RenderedMarkdown');
+      return !!shown && shown.childElementCount > 0 && shown.getBoundingClientRect().height > 0;
+    }}""", timeout=90_000)
     if not page.locator("#filebrowser").is_visible():  # a reader keeps it open
         page.locator(".jp-SideBar.jp-mod-left .lm-TabBar-tab[data-id='filebrowser']").click()
         page.wait_for_selector("#filebrowser", state="visible")
@@ -185,7 +216,7 @@ def test_every_committed_notebook_reads_whole(lab, notebook, size):
 
 
 def screenshot_table1(page) -> None:
-    """`figures/default/notebook06_table1.png`: the window at 1600x1000, scrolled so that Table I
+    """`notebook06_table1.png` (in :data:`SCREENSHOTS`): the window at 1600x1000, scrolled so that Table I
     (its TPR and AOR halves, one output) starts at the top; fails unless both halves are whole in view."""
     no = page.get_by_role("button", name="No", exact=True)  # JupyterLab's "notified about news?" toast
     if no.count():
@@ -204,17 +235,29 @@ def screenshot_table1(page) -> None:
     assert box["tables"] == 2, box
     top, bottom, right = box["panel"]
     assert box["top"] >= top and box["bottom"] <= bottom and box["right"] <= right, f"Table I is not whole in the window: {box}"
-    page.screenshot(path=str(ROOT / "figures/default/notebook06_table1.png"))
+    page.screenshot(path=str(SCREENSHOTS / "notebook06_table1.png"))
+
+
+def problems_of(lab, name: str) -> list[str]:
+    url, browser, root = lab
+    page = open_notebook(browser, url, root / "faults" / name, SIZES["1366x768"], folder="faults")
+    try:
+        if name == "modified_on_open.ipynb":  # JupyterLab rewrites the kernelspec once the kernel has started
+            page.wait_for_selector(".lm-DockPanel .lm-TabBar-tab.lm-mod-current.jp-mod-dirty", timeout=60_000)
+        return page.evaluate(CHECK)
+    finally:
+        page.close()
 
 
 def test_the_check_catches_each_fault(lab):
-    url, browser, root = lab
-    page = open_notebook(browser, url, root / "faults/faults.ipynb", SIZES["1366x768"], folder="faults")
-    try:
-        problems = "\n".join(page.evaluate(CHECK))
-    finally:
-        page.close()
+    """Each of the check's seven problems, shown on a notebook that has it (and only it, for the
+    heading and the modified tab)."""
+    problems = "\n".join(problems_of(lab, "faults.ipynb"))
     assert 'cell 2: a table cut with "…"' in problems
     assert "cell 3: a table" in problems and "px wide in an output area of" in problems
     assert "cell 4: a stderr output" in problems
     assert "cell 5 saves a figure but shows no image" in problems
+    assert "cell 6: an image that did not load" in problems
+    assert "the first cell is not the notebook heading" not in problems and "modified on open" not in problems
+    assert problems_of(lab, "no_heading.ipynb") == ["the first cell is not the notebook heading"]
+    assert problems_of(lab, "modified_on_open.ipynb") == ["the notebook shows as modified on open"]
