@@ -170,6 +170,40 @@ def test_a_too_small_dataset_is_refused_up_front(tmp_path):
         build_dataset(tmp_path, np.zeros(4, np.int64), np.zeros((4, space.size)), space, small, ChoiceModel(0.1))
 
 
+def test_an_edited_source_file_reference_csv_or_notebook_cell_changes_every_stage(tmp_path, isolated):
+    """A stage's identity holds the package's code and reference data (``*.py``, ``*.csv``) and
+    its notebook's cell sources, not their outputs: an edit of any of the three makes it stale."""
+    import shutil
+
+    from prefstudy.chain import stages
+
+    package = tmp_path / "prefstudy"
+    shutil.copytree(ROOT / "prefstudy", package, ignore=shutil.ignore_patterns("__pycache__"))
+    assert stages.source_hash(package) == stages.code_hash()
+    for edited in ("learning/train.py", "data/reference/paper_pr_column.csv"):
+        original = (package / edited).read_bytes()
+        (package / edited).write_bytes(original + b"\n")
+        assert stages.source_hash(package) != stages.code_hash(), edited
+        (package / edited).write_bytes(original)
+    (package / "notes.md").write_text("not code")
+    assert stages.source_hash(package) == stages.code_hash()
+
+    spec = stages.STAGE_BY_ID["04_targets_and_baselines"]
+    notebooks = tmp_path / "notebooks"
+    shutil.copytree(ROOT / "notebooks", notebooks)
+    notebook = json.loads((notebooks / spec.notebook).read_text())
+    assert stages.notebook_hash(spec, notebooks) == stages.notebook_hash(spec)
+    code = next(c for c in notebook["cells"] if c["cell_type"] == "code" and c.get("outputs"))
+    code["outputs"] = []  # what publishing rewrites: not part of the stage
+    (notebooks / spec.notebook).write_text(json.dumps(notebook))
+    assert stages.notebook_hash(spec, notebooks) == stages.notebook_hash(spec)
+    code["source"] = [*code["source"], "\n# an edit"]
+    (notebooks / spec.notebook).write_text(json.dumps(notebook))
+    assert stages.notebook_hash(spec, notebooks) != stages.notebook_hash(spec)
+    inputs = stages.stage_inputs(load_config(SMOKE), spec)  # what its manifest must match to be fresh
+    assert inputs["code"] == stages.code_hash() and inputs["notebook"] == stages.notebook_hash(spec)
+
+
 def test_missing_figures_are_redrawn(chain):
     storyboard = chain / "figures/smoke/storyboard.png"
     heatmap = chain / "figures/smoke/table1_heatmap.png"

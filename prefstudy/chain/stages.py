@@ -79,16 +79,20 @@ def stage_spec(stage: str) -> StageSpec:
 def code_hash() -> str:
     """SHA-256 of the package's source and reference data (``*.py``, ``*.csv``): a change of
     either makes every stage stale."""
+    return source_hash(Path(__file__).resolve().parents[1])
+
+
+def source_hash(package: Path) -> str:
+    """SHA-256 of the ``*.py`` and ``*.csv`` files under ``package``, by relative path."""
     digest = hashlib.sha256()
-    package = Path(__file__).resolve().parents[1]
     for path in sorted([*package.rglob("*.py"), *package.rglob("*.csv")]):
         digest.update(path.relative_to(package).as_posix().encode() + b"\0" + path.read_bytes())
     return digest.hexdigest()
 
 
-def notebook_hash(spec: StageSpec) -> str | None:
+def notebook_hash(spec: StageSpec, folder: Path | None = None) -> str | None:
     """SHA-256 of the notebook's cell sources (not its outputs, which publishing rewrites)."""
-    path = Path(__file__).resolve().parents[2] / "notebooks" / spec.notebook
+    path = (folder or Path(__file__).resolve().parents[2] / "notebooks") / spec.notebook
     if not path.is_file():
         return None
     cells = json.loads(path.read_text())["cells"]
