@@ -204,6 +204,17 @@ def test_an_edited_source_file_reference_csv_or_notebook_cell_changes_every_stag
     assert inputs["code"] == stages.code_hash() and inputs["notebook"] == stages.notebook_hash(spec)
 
 
+def test_near_ties_choose_the_same_query_on_every_cpu():
+    """first_best: scores within 1e-9 of the best (a floating-point sum's last bits, which differ
+    between CPU types) choose the first such index, where argmax would follow the noise."""
+    from prefstudy.evaluation.active import first_best
+
+    score = np.array([[0.5, 0.5 + 1e-12, 0.2], [0.1, 0.3, 0.3 - 5e-10], [-np.inf, 0.2, 0.1], [0.1, 0.2, 0.3]])
+    assert first_best(score).tolist() == [0, 1, 1, 2] and np.argmax(score, axis=-1).tolist() == [1, 1, 1, 2]
+    noise = np.random.default_rng(0).uniform(-1e-11, 1e-11, size=(50, *score.shape))
+    assert all(first_best(score + n).tolist() == [0, 1, 1, 2] for n in noise)  # the same choice under any last-bits noise
+
+
 def test_missing_figures_are_redrawn(chain):
     storyboard = chain / "figures/smoke/storyboard.png"
     heatmap = chain / "figures/smoke/table1_heatmap.png"
