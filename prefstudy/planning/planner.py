@@ -270,7 +270,7 @@ def solve_all(
     or an interruption loses no plan already found. Failures are returned, not raised.
     """
     remove_stale_temp_folders()
-    version = planner.version
+    version = getattr(planner, "version", planner.name)  # a planner without versions: its name
 
     def one(task: PlanningTask) -> PlannerResult:
         key = task_hash(task, k, planner.name)
