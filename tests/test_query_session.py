@@ -161,11 +161,11 @@ def test_a_participant_answers_ten_queries(voila):
 
         revealed = int(page.get_attribute("[data-preference]", "data-preference"))
         assert revealed == record["revealed_preference"] == session_guess(read_session(data / "sessions" / f"{session_id}.json"), costs, choice)
+        page.screenshot(path=str(FINAL_SCREENSHOT), full_page=True)  # the reveal
         page.get_by_label("Yes", exact=True).check()
         page.get_by_role("button", name="Finish").click()
         wait_for_step(page, "finished")
         assert saved(data, session_id)["reveal_answer"] == "yes" and saved(data, session_id)["finished_at"]
-        page.screenshot(path=str(FINAL_SCREENSHOT), full_page=True)
         # a finished session's link shows its end screen; nothing can be answered again
         page.goto(url + f"?config=configs/smoke.yaml&session={session_id}", timeout=120_000)
         wait_for_step(page, "finished")

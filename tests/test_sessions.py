@@ -464,3 +464,62 @@ def test_the_page_flow_without_a_browser(tmp_path):
     page.finish("yes")  # the first window lost the session to the second, which finished it
     assert visible() == ["elsewhere"] and read_session(session_path(tmp_path, session.session.session_id)).reveal_answer == "partly"
     assert "data-step='elsewhere'" in page.state.value
+
+
+def scripted_session(data, config, preference: int, seed: int):
+    """A whole noise-free participant through QuerySession on a run's artifacts (the page's logic,
+    no browser): every query answered, the preference stated, the guess revealed."""
+    from prefstudy.data.users import noise_free_choices
+    from prefstudy.evaluation.active import test_query_pool
+    from prefstudy.session.query import QuerySession
+    from tests.participant_driver import study_of
+
+    costs, choice, pool, space = study_of(data, config)
+    page = QuerySession(config, test_query_pool(pool.episode_index, costs, config), choice, 10.0, "information_gain", 0,
+                        config.dataset.queries, data / "sessions", np.random.default_rng(seed))
+    page.consent()
+    for query in range(1, config.dataset.queries + 1):
+        a, b = page.current_pair()
+        page.mark_shown()
+        page.answer(query, ("A", "B", "none")[int(noise_free_choices(costs[[a], preference], costs[[b], preference], choice.tau)[0])])
+    page.state(preference)
+    page.reveal()
+    return page
+
+
+def test_stage_06_scores_the_snapshot_it_read_and_a_session_saved_meanwhile_makes_it_stale(chain):
+    """A writer saves sessions while a forced 06 runs: 06 records the sessions it read, the runner
+    says the folder changed while it ran, and the next plain run finds 06 stale. Scoring a
+    participant alone: the same TPR row for the first one, with or without the others."""
+    import threading
+
+    from prefstudy.chain.stages import is_fresh
+    from prefstudy.core.artifacts import read_manifest
+    from prefstudy.core.config import load_config
+    from tests.conftest import ROOT, run_chain
+
+    config = load_config(ROOT / "configs/smoke.yaml")
+    data = chain / "data/smoke"
+    scripted_session(data, config, 7, 0)
+    stop, written = threading.Event(), []
+
+    def writer() -> None:
+        seed = 1
+        while not stop.is_set():
+            written.append(scripted_session(data, config, seed % 27, seed).session.session_id)
+            seed += 1
+            stop.wait(0.5)
+
+    thread = threading.Thread(target=writer)
+    thread.start()
+    try:
+        result = run_chain(chain, "--from", "06", "--to", "06", "--force")
+    finally:
+        stop.set()
+        thread.join()
+    assert result.returncode == 0, result.stderr[-2000:]
+    counts = read_manifest("smoke", "06_results_table")["summary"]["sessions"]
+    on_disk = len(list((data / "sessions").glob("*.json")))
+    assert counts["refused"] == 0 and 1 <= counts["scored"] < on_disk == 1 + len(written)
+    assert "sessions changed while it ran" in result.stdout and f"sessions: {counts['scored']} scored" in result.stdout
+    assert not is_fresh(config, "06_results_table")  # the next run scores the sessions saved meanwhile

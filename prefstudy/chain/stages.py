@@ -282,7 +282,8 @@ def stage_outcome(config: StudyConfig, stage: str, variant: str | None = None) -
     manifest = read_manifest(config.name, _stage_key(spec, variant)) if finished else None
     sessions = (manifest or {}).get("summary", {}).get("sessions") or {}
     if sessions:
-        notes.append("sessions: " + ", ".join(f"{n} {kind}" for kind, n in sessions.items())
+        notes.append("sessions: " + ", ".join(f"{sessions[kind]} {kind}" for kind in ("scored", "incomplete", "experimenter", "refused")
+                                              if kind in sessions)
                      + (f" (the refused ones are listed in its notebook, runs/{config.name}/{spec.notebook})" if sessions.get("refused") else ""))
     return finished, notes
 
