@@ -10,6 +10,7 @@ from prefstudy.data.posterior import exact_posterior, marginals
 from prefstudy.data.users import choice_probabilities, sample_choices
 from prefstudy.learning.model import (
     CompositionalPreferenceNet,
+    PoolTensors,
     SetPreferenceNet,
     choice_log_likelihood,
     pool_tensors,
@@ -156,3 +157,41 @@ def test_an_architecture_can_have_its_own_epoch_cap(tmp_path):
             for a in ("set", "concat")}
     assert runs["set"].history[-1]["epoch"] == pytest.approx(4.0)
     assert runs["concat"].history[-1]["epoch"] == pytest.approx(2.0)
+
+
+def random_pool(n: int = 30, longest: int = 30, seed: int = 0) -> PoolTensors:
+    """A pool of ``n`` token sequences of 1..``longest`` steps (both extremes included)."""
+    rng = np.random.default_rng(seed)
+    lengths = np.concatenate([[1, longest], rng.integers(1, longest + 1, size=n - 2)])
+    actions = np.zeros((n, longest), np.int64)
+    args = np.zeros((n, longest, 2), np.int64)
+    for i, length in enumerate(lengths):
+        actions[i, :length] = rng.integers(1, 8, size=length)
+        args[i, :length] = rng.integers(1, 10, size=(length, 2))
+    return PoolTensors(torch.as_tensor(actions), torch.as_tensor(args), None, torch.as_tensor(lengths))
+
+
+@pytest.mark.parametrize("pool_name", ["tiny, with state", "random lengths 1-30"])
+def test_the_fused_encoder_equals_the_packed_bilstm_in_outputs_and_gradients(pool_name):
+    if pool_name.startswith("tiny"):
+        pool, config = pool_tensors(tiny_pool(), with_state=True), tiny_config(with_state=True)
+    else:
+        pool, config = random_pool(), tiny_config(embedding=64, hidden=128)  # the paper's encoder sizes
+    torch.manual_seed(0)
+    encoder = build_model(config, HEADS, pool).encoder
+    ids = torch.as_tensor(np.random.default_rng(1).integers(len(pool.lengths), size=50))  # repeats, any order
+    weight = torch.randn(50, 2 * config.training.hidden)
+    results = []
+    for encode in (encoder.forward, encoder.forward_packed):
+        encoder.zero_grad()
+        out = encode(pool, ids)
+        (out * weight).sum().backward()
+        results.append((out.detach(), {name: p.grad.clone() for name, p in encoder.named_parameters()}))
+    (fused, fused_grads), (packed, packed_grads) = results
+    torch.testing.assert_close(fused, packed, atol=1e-5, rtol=1e-5)
+    assert fused_grads.keys() == packed_grads.keys()
+    for name, grad in packed_grads.items():
+        torch.testing.assert_close(fused_grads[name], grad, atol=1e-5, rtol=1e-5, msg=name)
+    # the parameters are nn.LSTM's own: checkpoints of the packed encoder load unchanged
+    assert [n for n in encoder.state_dict() if n.startswith("lstm.")] == [
+        f"lstm.{w}_l0{s}" for s in ("", "_reverse") for w in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")]

@@ -1,12 +1,10 @@
-import dataclasses
-
 import numpy as np
 import pytest
 import torch
 
 from prefstudy.core.config import DatasetConfig, StudyConfig, TrainingConfig
 from prefstudy.core.errors import ArtifactError
-from prefstudy.learning.model import PreferenceNet, head_losses, pool_tensors
+from prefstudy.learning.model import head_losses, pool_tensors
 from prefstudy.learning.train import Examples, GridPoint, build_model, load_checkpoint, predict, train_one
 from prefstudy.planning.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode, habitat_solution
 from prefstudy.planning.trajectory import replay
@@ -142,8 +140,24 @@ def test_training_is_deterministic_for_a_seed(tmp_path):
     a = train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "a.pt", seed=5)
     b = train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "b.pt", seed=5)
     assert a.history == b.history
-    assert isinstance(build_model(config, HEADS, pool), PreferenceNet)
-    assert dataclasses.asdict(config.training)["patience"] == 1000
+    for name, tensor in a.best_state.items():
+        assert tensor.numpy().tobytes() == b.best_state[name].numpy().tobytes(), name
+    other = train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "c.pt", seed=6)
+    assert other.history != a.history  # the seed decides the run: equality above is not a constant
+
+
+def test_early_stopping_ends_a_run_patience_evaluations_after_its_best(tmp_path):
+    # validation data unlike the training data: its loss turns up while training keeps fitting
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    data, _ = tiny_examples(seed=0)
+    val, _ = tiny_examples(seed=7)
+    config = tiny_config(max_epochs=200.0, patience=4)
+    result = train_one(config, GridPoint(16, 0.01), pool, data, val, HEADS, tmp_path / "p.pt", seed=0)
+    losses = [r["val_loss"] for r in result.history]
+    best = int(np.argmin(losses))  # the first evaluation with the lowest loss is the one kept
+    assert len(losses) - 1 - best == 4
+    assert result.history[-1]["epoch"] < 200.0  # ended by patience, not by the epoch cap
+    assert result.best_val_loss == losses[best]
 
 
 def test_shared_first_layer_equals_the_current_forward_in_loss_and_gradients():
@@ -185,3 +199,130 @@ def test_sampling_by_sequence_visits_every_example_once_in_whole_sequences(tmp_p
     a = train_one(config, GridPoint(10, 0.01), pool, data, data, HEADS, tmp_path / "a.pt", seed=2)
     b = train_one(config, GridPoint(10, 0.01), pool, data, data, HEADS, tmp_path / "b.pt", seed=2)
     assert a.history == b.history and np.isfinite(a.best_val_loss)
+
+
+class Interrupted(Exception):
+    pass
+
+
+def counting(stop_at: int | None = None):
+    """An ``on_evaluation`` hook that records every evaluation (and interrupts at ``stop_at``)."""
+    seen: list[dict] = []
+
+    def hook(record):
+        seen.append(record)
+        if len(seen) == stop_at:
+            raise Interrupted
+
+    return hook, seen
+
+
+def counting_steps(monkeypatch) -> list[int]:
+    """Counts optimizer steps (one per training step) from now on."""
+    calls: list[int] = []
+    original = torch.optim.AdamW.step
+
+    def step(self, *args, **kwargs):
+        calls.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.AdamW, "step", step)
+    return calls
+
+
+def test_a_resumed_run_performs_only_the_remaining_steps_and_evaluations(tmp_path, capsys, monkeypatch):
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    config = tiny_config(max_epochs=6.0)
+    data, _ = tiny_examples(seed=1)
+    point = GridPoint(8, 0.01)
+    whole = train_one(config, point, pool, data, data, HEADS, tmp_path / "whole.pt", seed=3)
+    hook, _ = counting(stop_at=5)
+    with pytest.raises(Interrupted):
+        train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=3, on_evaluation=hook)
+    capsys.readouterr()
+    steps = counting_steps(monkeypatch)
+    hook, seen = counting()
+    resumed = train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=3, on_evaluation=hook)
+    checkpoint_step = whole.history[4]["step"]
+    assert f"resumed.pt: resumed at step {checkpoint_step} (5 evaluations done)" in capsys.readouterr().out
+    # a run that ignored its checkpoint would train every step and make every evaluation again
+    assert seen == whole.history[5:]
+    assert len(steps) == whole.history[-1]["step"] - checkpoint_step
+    assert resumed.history == whole.history
+
+
+def test_a_checkpoint_of_other_training_code_is_not_resumed(tmp_path, capsys, monkeypatch):
+    from prefstudy.learning import train
+
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    config = tiny_config(max_epochs=2.0)
+    data, _ = tiny_examples()
+    point = GridPoint(16, 0.01)
+    first = train_one(config, point, pool, data, data, HEADS, tmp_path / "c.pt", seed=0)
+    hook, seen = counting()
+    train_one(config, point, pool, data, data, HEADS, tmp_path / "c.pt", seed=0, on_evaluation=hook)
+    assert seen == [] and "resumed at step" in capsys.readouterr().out  # a finished run's checkpoint: nothing left to do
+    edited = tmp_path / "train.py"
+    edited.write_text(train.TRAINING_SOURCES[-1].read_text() + "\n# an edit to the training loop\n")
+    monkeypatch.setattr(train, "TRAINING_SOURCES", (*train.TRAINING_SOURCES[:-1], edited))
+    retrained = train_one(config, point, pool, data, data, HEADS, tmp_path / "c.pt", seed=0, on_evaluation=hook)
+    assert "c.pt: written by another run" in capsys.readouterr().out
+    assert seen == first.history == retrained.history  # every evaluation made again, from the start
+
+
+def test_a_checkpoint_of_another_pool_is_not_resumed(tmp_path, capsys):
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    config = tiny_config(max_epochs=1.0)
+    data, _ = tiny_examples()
+    train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "c.pt", seed=0)
+    reordered = pool_tensors(tiny_pool()[::-1], with_state=False)  # the same ids, other trajectories
+    hook, seen = counting()
+    train_one(config, GridPoint(16, 0.01), reordered, data, data, HEADS, tmp_path / "c.pt", seed=0, on_evaluation=hook)
+    assert "written by another run" in capsys.readouterr().out and len(seen) == 2
+
+
+def test_bf16_without_native_support_is_refused_in_one_line(tmp_path, monkeypatch):
+    from prefstudy.core.errors import ConfigError
+    from prefstudy.learning import train
+
+    monkeypatch.setattr(train, "bf16_supported", lambda device: False)
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    data, _ = tiny_examples()
+    with pytest.raises(ConfigError, match=r"^key 'training\.precision': bf16 needs native bfloat16 .*set training\.precision: fp32") as error:
+        train_one(tiny_config(precision="bf16"), GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "c.pt", seed=0)
+    assert "\n" not in str(error.value) and not (tmp_path / "c.pt").exists()
+
+
+def test_precision_is_a_config_key(tmp_path):
+    from prefstudy.core.config import load_config
+    from prefstudy.core.errors import ConfigError
+
+    path = tmp_path / "p.yaml"
+    path.write_text("training:\n  precision: bf16\n")
+    assert load_config(path).training.precision == "bf16"
+    assert load_config("configs/default.yaml").training.precision == "fp32"
+    path.write_text("training:\n  precision: fp16\n")
+    with pytest.raises(ConfigError, match=r"key 'training.precision': 'fp16' is not one of fp32, bf16"):
+        load_config(path)
+
+
+def test_bf16_training_is_deterministic_and_another_run_than_fp32(tmp_path, monkeypatch, capsys):
+    from prefstudy.learning import train
+
+    if not train.bf16_supported("cpu"):
+        # emulated where the CPU has no native bf16 (slower, the same rounding): without oneDNN's
+        # fused LSTM, which has no bf16 kernel there
+        monkeypatch.setattr(train, "bf16_supported", lambda device: True)
+        monkeypatch.setattr(torch.backends.mkldnn, "enabled", False)
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    data, _ = tiny_examples()
+    point = GridPoint(16, 0.01)
+    fp32 = train_one(tiny_config(max_epochs=2.0), point, pool, data, data, HEADS, tmp_path / "c.pt", seed=0)
+    a = train_one(tiny_config(max_epochs=2.0, precision="bf16"), point, pool, data, data, HEADS, tmp_path / "c.pt", seed=0)
+    assert "written by another run" in capsys.readouterr().out  # precision is part of the run's identity
+    b = train_one(tiny_config(max_epochs=2.0, precision="bf16"), point, pool, data, data, HEADS, tmp_path / "b.pt", seed=0)
+    assert a.history == b.history != fp32.history
+    for name, tensor in a.best_state.items():
+        assert tensor.dtype == torch.float32  # fp32 master weights
+        assert tensor.numpy().tobytes() == b.best_state[name].numpy().tobytes(), name
+    assert abs(a.history[-1]["val_loss"] - fp32.history[-1]["val_loss"]) < 0.1  # the same training, rounded

@@ -153,7 +153,12 @@ class TrainingConfig:
     beta_train). ``seed``: the training runs' seed (initialisation, batch order, validation
     samples) where it should differ from the study's ``seed`` (a seed study: the same data,
     trained again); null takes the study's. ``parallel`` models train at once, each on
-    ``threads`` CPU threads (or on ``device: cuda``).
+    ``threads`` CPU threads (or on ``device: cuda``). ``precision``: ``fp32``, or ``bf16``:
+    the forward pass under bfloat16 autocast, with fp32 master weights, optimizer state,
+    losses and validation (it changes the model, so it is part of a stage's and a checkpoint's
+    identity); bf16 needs native support (AVX512-BF16 or AMX on the CPU, a bf16 GPU), and a
+    machine without it refuses the config before training starts. The same seed, precision
+    and machine type give the same bytes in both.
     """
 
     models: tuple[str, ...] = PAPER_MODELS
@@ -178,6 +183,7 @@ class TrainingConfig:
     threads: int = field(default=1, metadata=_range(1, 64))
     parallel: int = field(default=2, metadata=_range(1, 64))
     device: str = field(default="cpu", metadata=_range(choices=("cpu", "cuda")))
+    precision: str = field(default="fp32", metadata=_range(choices=("fp32", "bf16")))
 
 
 @dataclass(frozen=True)

@@ -80,7 +80,17 @@ class ModelConfig:
 
 
 class TrajectoryEncoder(nn.Module):
-    """BiLSTM over step tokens -> (2 * hidden,) per trajectory."""
+    """BiLSTM over step tokens -> (2 * hidden,) per trajectory.
+
+    :meth:`forward` runs each direction as one unidirectional LSTM over the padded batch, which
+    takes oneDNN's fused RNN kernel on the CPU (packed input does not: it runs step by step).
+    The backward direction reads each trajectory reversed within its own length, so padding
+    comes after a trajectory's steps in both directions and never enters a state that is read;
+    the final states are gathered at each trajectory's last step. That is the same function as
+    the packed BiLSTM (:meth:`forward_packed`, kept as the reference for tests and the
+    benchmark): a test checks outputs and gradients to 1e-5 in fp32. Both read the same
+    ``nn.LSTM`` parameters, so checkpoints load into either.
+    """
 
     def __init__(self, config: ModelConfig, n_facts: int) -> None:
         super().__init__()
@@ -88,13 +98,46 @@ class TrajectoryEncoder(nn.Module):
         self.entity = nn.Embedding(len(ENTITIES), config.embedding, padding_idx=0)
         self.state = nn.Linear(n_facts, config.embedding, bias=False) if config.with_state and n_facts else None
         self.lstm = nn.LSTM(config.embedding, config.hidden, batch_first=True, bidirectional=True)
+        self.packed = False  # True: :meth:`forward` runs the packed reference (the benchmark's baseline)
+
+    def tokens(self, pool: PoolTensors, ids: torch.Tensor, steps: int) -> torch.Tensor:
+        """Step tokens of trajectories ``ids`` (shape (n,)), cut to ``steps`` -> shape (n, steps, E)."""
+        tokens = self.action(pool.actions[ids, :steps]) + self.entity(pool.args[ids, :steps]).sum(dim=2)
+        if self.state is not None and pool.states is not None:
+            tokens = tokens + self.state(pool.states[ids, :steps])
+        return tokens
+
+    def _direction(self, tokens: torch.Tensor, suffix: str) -> torch.Tensor:
+        """One direction of ``self.lstm`` (``suffix`` "" or "_reverse") run forward over
+        ``tokens`` (shape (n, S, E)) -> every step's hidden state, shape (n, S, H)."""
+        lstm = self.lstm
+        params = [getattr(lstm, f"{name}_l0{suffix}") for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")]
+        zeros = tokens.new_zeros(1, tokens.shape[0], lstm.hidden_size)
+        # torch.lstm is what nn.LSTM.forward calls; called per direction to keep nn.LSTM's parameters
+        return torch.lstm(tokens, (zeros, zeros), params, True, 1, 0.0, self.training, False, True)[0]
 
     def forward(self, pool: PoolTensors, ids: torch.Tensor) -> torch.Tensor:
         """Encode trajectories ``ids`` (shape (n,)) -> shape (n, 2 * hidden)."""
-        tokens = self.action(pool.actions[ids]) + self.entity(pool.args[ids]).sum(dim=2)
-        if self.state is not None and pool.states is not None:
-            tokens = tokens + self.state(pool.states[ids])
-        packed = pack_padded_sequence(tokens, pool.lengths[ids], batch_first=True, enforce_sorted=False)
+        if self.packed:
+            return self.forward_packed(pool, ids)
+        lengths = pool.lengths[ids]
+        steps = int(lengths.max())  # the batch's longest, not the pool's: fewer padded steps
+        tokens = self.tokens(pool, ids, steps)
+        last = lengths - 1
+        position = torch.arange(steps, device=ids.device)[None, :]
+        # position t of the reversed copy reads step len - 1 - t; padding positions stay last
+        reverse = torch.where(position < lengths[:, None], last[:, None] - position, position)  # (n, S)
+        reversed_tokens = tokens.gather(1, reverse[:, :, None].expand_as(tokens))
+        rows = torch.arange(len(ids), device=ids.device)
+        forward = self._direction(tokens, "")[rows, last]
+        backward = self._direction(reversed_tokens, "_reverse")[rows, last]
+        return torch.cat([forward, backward], dim=1)
+
+    def forward_packed(self, pool: PoolTensors, ids: torch.Tensor) -> torch.Tensor:
+        """The same through ``pack_padded_sequence`` into the bidirectional ``nn.LSTM`` (the
+        reference: exact by construction, slow on the CPU)."""
+        tokens = self.tokens(pool, ids, pool.actions.shape[1])
+        packed = pack_padded_sequence(tokens, pool.lengths[ids].cpu(), batch_first=True, enforce_sorted=False)
         _, (h, _) = self.lstm(packed)
         return torch.cat([h[0], h[1]], dim=1)
 

@@ -5,8 +5,12 @@ validation split) writes a checkpoint atomically: model, optimizer, loss weights
 state so far under each selection rule, the early-stopping counter, the epoch's permutation and position, and the
 states of both random generators. A run that finds its checkpoint resumes from it and ends
 exactly where an uninterrupted run would (CPU, deterministic algorithms). A checkpoint of
-another run (a changed config, grid point, seed, or any input or target) is not resumed: training starts
-over and replaces it. On CUDA, LSTM kernels are not bit-deterministic, so a resumed GPU run
+another run is not resumed: training starts over and replaces it. "Another run" is one of other
+code, data or settings: the key holds the hash of the sources that decide training
+(:data:`TRAINING_SOURCES`) and torch's version, the pool's tokens and every input and target,
+and the training config (precision included), grid point, seed and architecture. A resumed run
+prints ``resumed at step N``. ``training.precision: bf16`` runs the forward pass under bfloat16
+autocast; weights, optimizer state, losses and validation stay fp32. On CUDA, LSTM kernels are not bit-deterministic, so a resumed GPU run
 matches an uninterrupted one only up to floating-point noise.
 """
 
@@ -27,7 +31,7 @@ import torch
 
 from ..core.artifacts import atomic_write_bytes
 from ..core.config import SCHEDULING_KEYS, StudyConfig, TrainingConfig
-from ..core.errors import ArtifactError
+from ..core.errors import ArtifactError, ConfigError
 from .model import ARCHITECTURES, ModelConfig, PoolTensors, PreferenceNet, UncertaintyWeights, head_losses
 
 
@@ -156,6 +160,50 @@ def build_model(config: StudyConfig, head_sizes: tuple[int, ...], pool: PoolTens
 
 SELECTION_RULES = ("loss", "tpr")
 CHECKPOINT_FORMAT = 2  # 2: every rule's kept state (a format-1 checkpoint is not resumed)
+# the sources whose code decides what a run learns (the network, the loss, the loop); a change in
+# any of them makes a checkpoint another run's. training_stage.py only feeds and reads runs: its
+# data enter the key through the fingerprints
+TRAINING_SOURCES: tuple[Path, ...] = (Path(__file__).with_name("model.py"), Path(__file__))
+
+
+def training_code_hash() -> str:
+    """SHA-256 over :data:`TRAINING_SOURCES`' names and contents, and torch's version."""
+    digest = hashlib.sha256(torch.__version__.encode())
+    for path in TRAINING_SOURCES:
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def pool_fingerprint(pool: PoolTensors) -> str:
+    """SHA-256 of the pool's token arrays (the ids in the examples point into them)."""
+    digest = hashlib.sha256()
+    for tensor in (pool.actions, pool.args, pool.states, pool.lengths):
+        if tensor is not None:
+            digest.update(np.ascontiguousarray(tensor.cpu().numpy()).tobytes())
+    return digest.hexdigest()
+
+
+def bf16_supported(device: str) -> bool:
+    """Whether ``device`` has native bfloat16 arithmetic (on the CPU: oneDNN's check for
+    AVX512-BF16 or AMX; elsewhere bf16 is emulated, tens of times slower than fp32)."""
+    if device == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):  # a build without oneDNN
+        return False
+
+
+def check_precision(training: TrainingConfig) -> None:
+    """Refuse ``training.precision: bf16`` on a machine without native bf16, before any training.
+
+    Raises:
+        ConfigError: one line naming the key and the fix.
+    """
+    if training.precision == "bf16" and not bf16_supported(training.device):
+        what = "GPU" if training.device == "cuda" else f"CPU ({torch.backends.cpu.get_cpu_capability()}, no AVX512-BF16 or AMX)"
+        raise ConfigError(f"key 'training.precision': bf16 needs native bfloat16 and this {what} has none; "
+                          "set training.precision: fp32 (or train on a machine with it)")
 
 
 def validation_metrics(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str,
@@ -239,6 +287,7 @@ def train_one(
     paper's) or the validation TPR. The loss weights returned are those of the kept state.
     """
     t = config.training
+    check_precision(t)
     device = t.device
     torch.set_num_threads(t.threads)
     # deterministic kernels on the CPU; on CUDA, enforcing them makes cuBLAS/cuDNN LSTMs raise
@@ -258,12 +307,14 @@ def train_one(
     max_steps = max(1, round(t.max_epochs_by_architecture.get(architecture, t.max_epochs) * steps_per_epoch))
     sample = max(1, round(t.val_sample * len(val)))
     state = {"step": 0, "kept": {}, "bad": 0, "history": [], "perm": None, "done": False, "running": 0.0}
-    # a checkpoint resumes only the run that wrote it: same training config, grid point, seed and data
-    # scheduling keys and the grid's other points (this one is ``point``) do not change this run
+    # a checkpoint resumes only the run that wrote it: same code, training config, grid point, seed and
+    # data; scheduling keys and the grid's other points (this one is ``point``) do not change this run
     identity = {k: v for k, v in dataclasses.asdict(t).items() if k not in (*SCHEDULING_KEYS, "batch_sizes", "learning_rates")}
-    key = json.dumps([identity, dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(),
-                      list(head_sizes), architecture, CHECKPOINT_FORMAT], sort_keys=True)
+    key = json.dumps([identity, dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(), pool_fingerprint(pool),
+                      training_code_hash(), list(head_sizes), architecture, CHECKPOINT_FORMAT], sort_keys=True)
     saved = load_checkpoint(checkpoint) if checkpoint.exists() else None
+    if saved is not None and saved.get("key") != key:
+        print(f"{checkpoint.name}: written by another run (code, data or settings differ): training from the start")
     if saved is not None and saved.get("key") == key:
         model.load_state_dict(saved["model"])
         weights.load_state_dict(saved["weights"])
@@ -272,6 +323,7 @@ def train_one(
         val_rng.bit_generator.state = saved["val_rng"]
         torch.set_rng_state(saved["torch_rng"])
         state = saved["state"]
+        print(f"{checkpoint.name}: resumed at step {state['step']} ({len(state['history'])} evaluations done)")
     pool = PoolTensors(*(x.to(device) if x is not None else None for x in (pool.actions, pool.args, pool.states, pool.lengths)))
     while not state["done"]:
         position = state["step"] % steps_per_epoch
@@ -280,7 +332,10 @@ def train_one(
         index = plan.batch(state["perm"], position)
         q, c, targets = train.batch(index, device)
         model.train()
-        loss = weights(head_losses(forward(pool, q, c), targets))
+        # bf16: the forward's matmuls and LSTM in bfloat16; the losses from fp32 logits
+        with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=t.precision == "bf16"):
+            logits = forward(pool, q, c)
+        loss = weights(head_losses([z.float() for z in logits], targets))
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
