@@ -6,6 +6,8 @@ import subprocess
 import sys
 import threading
 
+import numpy as np
+
 from prefstudy.planning.pool import load_pool
 from tests.conftest import ROOT
 
@@ -92,3 +94,17 @@ print(sorted(m for m in ("matplotlib", "matplotlib.pyplot", "torch") if m in sys
                             env={**__import__("os").environ, "MPLBACKEND": "module://matplotlib_inline.backend_inline"})
     assert result.returncode == 0, result.stderr[-2000:]
     assert result.stdout.strip().splitlines()[-1] == "['matplotlib']"
+
+
+def test_a_querys_two_storyboards_share_one_scale(smoke_chain):
+    """The shorter plan is drawn at the longer one's height, so A and B compare at one scale."""
+    import re
+
+    from prefstudy.session.drawings import storyboards_svg
+
+    pool = _pool(smoke_chain)
+    lengths = [len(t.steps) for t in pool.trajectories]
+    short, long = int(np.argmin(lengths)), int(np.argmax(lengths))
+    sizes = [re.search(rb'width="([0-9.]+)pt" height="([0-9.]+)pt"', svg).groups() for svg in storyboards_svg(pool, (short, long), ("A", "B"))]
+    alone = re.search(rb'height="([0-9.]+)pt"', storyboards_svg(pool, (short,), ("A",))[0]).group(1)
+    assert sizes[0] == sizes[1] and float(alone) < float(sizes[0][1])

@@ -284,11 +284,11 @@ class QueryPage:
                           f"<td>{html.escape(a['answered_at'][11:19])}</td></tr>" for a in record.answers)
         path = session_path(session.folder, record.session_id)
         self.panel.children = (
-            w.HTML(f"<h4 style='margin:0'>Experimenter</h4><p class='experimenter' style='font-size:0.85em'>session "
-                   f"{record.session_id} ({record.mode})<br>query chosen by: {chooser}{pair}<br>"
-                   f"file: {html.escape(str(path))}</p>"),
+            w.HTML(f"<div style='line-height:1.35'><h4 style='margin:0 0 4px 0'>Experimenter</h4><div class='experimenter' "
+                   f"style='font-size:0.85em;overflow-wrap:anywhere'>session {record.session_id} ({record.mode})<br>"
+                   f"query chosen by: {chooser}{pair}<br>file: {html.escape(str(path))}</div></div>"),
             w.Image(value=chart, format="svg+xml", layout={"width": "100%"}),
-            w.HTML(f"<table class='answers' style='font-size:0.8em'><tr><th>#</th><th>A/B</th><th>answer</th>"
+            w.HTML(f"<table class='answers' style='font-size:0.8em;line-height:1.3'><tr><th>#</th><th>A/B</th><th>answer</th>"
                    f"<th>at (UTC)</th></tr>{history}</table>"))
 
     # -- what a participant does -----------------------------------------------------------
