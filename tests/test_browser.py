@@ -107,7 +107,11 @@ def lab(tmp_path_factory):
         yield url, browser, root
         browser.close()
     server.terminate()
-    server.wait(timeout=20)
+    try:
+        server.wait(timeout=60)
+    except subprocess.TimeoutExpired:  # a loaded machine: JupyterLab's shutdown has taken more than 20 s
+        server.kill()
+        server.wait()
 
 
 def fault_notebooks(first: dict) -> dict[str, dict]:
