@@ -30,6 +30,7 @@ from ..planning.preferences import value_index_table
 from ..planning.trajectory import Trajectory
 
 MAX_ARGS = 2  # Habitat skills take at most two arguments besides the robot
+LENGTH_BUCKETS = 3  # the fused encoder's groups by length (2-4 measured alike, 1 slower)
 ENTITIES = ("<none>", *dict.fromkeys((*LOCATIONS, *OBJECTS)))
 
 
@@ -117,9 +118,20 @@ class TrajectoryEncoder(nn.Module):
         return torch.lstm(tokens, (zeros, zeros), params, True, 1, 0.0, self.training, False, True)[0]
 
     def forward(self, pool: PoolTensors, ids: torch.Tensor) -> torch.Tensor:
-        """Encode trajectories ``ids`` (shape (n,)) -> shape (n, 2 * hidden)."""
+        """Encode trajectories ``ids`` (shape (n,)) -> shape (n, 2 * hidden).
+
+        The trajectories are sorted by length and run in :data:`LENGTH_BUCKETS` groups of equal
+        count, each padded to its own longest: fewer padded steps (measured 1.2x over one group
+        on the default pool, 1 thread), each trajectory still computed alone.
+        """
         if self.packed:
             return self.forward_packed(pool, ids)
+        order = torch.argsort(pool.lengths[ids], stable=True)
+        parts = [self._fused(pool, ids[group]) for group in torch.tensor_split(order, LENGTH_BUCKETS) if len(group)]
+        return torch.cat(parts)[torch.argsort(order)]
+
+    def _fused(self, pool: PoolTensors, ids: torch.Tensor) -> torch.Tensor:
+        """One group of :meth:`forward`, padded to its longest trajectory. Shapes (n,) -> (n, 2H)."""
         lengths = pool.lengths[ids]
         steps = int(lengths.max())  # the batch's longest, not the pool's: fewer padded steps
         tokens = self.tokens(pool, ids, steps)
@@ -204,7 +216,8 @@ class PreferenceNet(nn.Module):
         first = self.trunk[0]
         width = encoded.shape[2]
         weight = first.weight.reshape(first.out_features, length, -1)  # (mlp, L, 4H + C)
-        trajectory_block = torch.einsum("slk,mlk->sm", encoded, weight[:, :, :width])  # (S, mlp)
+        # one (S, L * 4H) x (L * 4H, mlp) matmul; an einsum over the strided slice ran as a bmm with copies
+        trajectory_block = encoded.reshape(len(sequences), -1) @ weight[:, :, :width].reshape(first.out_features, -1).T  # (S, mlp)
         table = torch.einsum("mlc,kc->lkm", weight[:, :, width:], self.choice.weight)  # (L, 3, mlp)
         choice_block = table[torch.arange(length, device=choices.device)[None, :], choices].sum(dim=1)  # (B, mlp)
         z = self.trunk[1:](trajectory_block[sequence_of] + choice_block + first.bias)
