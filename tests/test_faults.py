@@ -355,35 +355,36 @@ def interruptible() -> None:
 
 
 def test_ctrl_c_stops_the_run_and_a_rerun_resumes_to_the_same_bytes(chain):
+    """Ctrl-C once a model has a checkpoint: exit 130, one line, nothing left running; the rerun
+    resumes from the checkpoint's step (it says so) to the bytes of an uninterrupted run."""
     import os
+    import shutil
 
     model = chain / "data/smoke/05_train_model/distribution_none"
     want = (model / "evaluation.csv").read_bytes()
+    shutil.rmtree(model)  # only this model must train: the others are fresh
     env = {**os.environ, "PREFSTUDY_DATA": str(chain / "data"), "PREFSTUDY_FIGURES": str(chain / "figures"), "MPLBACKEND": "agg"}
     run = subprocess.Popen([sys.executable, "-m", "prefstudy", "run", "--config", str(SMOKE), "--runs-dir", str(chain / "runs"),
-                            "--from", "05", "--force"], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            "--from", "05"], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                            preexec_fn=interruptible)
-    deadline = time.time() + 120
-    family = []
-    while time.time() < deadline:  # wait until a kernel is training
-        family = psutil.Process(run.pid).children(recursive=True)
-        if any("ipykernel" in " ".join(p.cmdline()) for p in family if p.is_running()):
-            break
-        time.sleep(0.2)
-    time.sleep(3)
+    deadline = time.time() + 300
+    while time.time() < deadline and not list(model.glob("checkpoint_*.pt")):  # until it has a checkpoint
+        time.sleep(0.1)
     family = psutil.Process(run.pid).children(recursive=True)
-    assert family, "the runner started no child"
+    assert any("ipykernel" in " ".join(p.cmdline()) for p in family if p.is_running()), "no kernel was training"
     run.send_signal(signal.SIGINT)
     _, stderr = run.communicate(timeout=60)  # a liveness bound, not a timing (kernels get 4 s, then are killed)
     assert run.returncode == 130
     lines = [line for line in stderr.splitlines() if line.startswith("interrupted:")]
     assert len(lines) == 1 and "resume with: python -m prefstudy run --config" in lines[0] and "Traceback" not in stderr
+    assert list(model.glob("checkpoint_*.pt")) and not (model / "manifest.json").exists(), "not interrupted mid-training"
     time.sleep(0.5)
     assert not [p for p in family if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
     resumed = run_chain(chain, "--from", "05")
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     # from the checkpoint, not from scratch (which gives the same bytes: training is deterministic)
-    assert re.search(r"\] train_model \w+: done in [\d.]+ s \(resumed from step [1-9]\d*\)", resumed.stdout), resumed.stdout
+    assert re.search(r"\] train_model distribution_none: done in [\d.]+ s \(resumed from step [1-9]\d*\)", resumed.stdout), \
+        resumed.stdout
     assert (model / "evaluation.csv").read_bytes() == want
 
 
