@@ -61,6 +61,11 @@ publish: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/robustness_boltzmann.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml --publish
 	MPLBACKEND=agg $(PY) -m prefstudy scaling
+	# the README's screenshots: Table I in JupyterLab, and the participants' page on the smoke run
+	PREFSTUDY_SCREENSHOTS=runs/publish-screenshots MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider \
+		"tests/test_browser.py::test_every_committed_notebook_reads_whole[06_results_table-1600x1000]" \
+		tests/test_query_session.py::test_a_participant_answers_ten_queries
+	cp runs/publish-screenshots/{notebook06_table1,query_session,query_session_final}.png figures/default/
 
 # A query session for a person (notebook 09 served by Voila): reads the default run's artifacts.
 SESSION_PORT ?= 8866
