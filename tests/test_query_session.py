@@ -29,10 +29,10 @@ if not Path(CHROMIUM).is_file():
 
 from playwright.sync_api import sync_playwright  # noqa: E402
 
+from tests.test_browser import SCREENSHOTS as ARTIFACTS  # noqa: E402  (runs/test-artifacts/, or PREFSTUDY_SCREENSHOTS)
 from tests.test_browser import free_port  # noqa: E402
 
 PREFERENCE = 7  # the scripted participant's preference (noise-free)
-from tests.test_browser import SCREENSHOTS as ARTIFACTS  # noqa: E402  (runs/test-artifacts/, or PREFSTUDY_SCREENSHOTS)
 SCREENSHOT = ARTIFACTS / "query_session.png"
 FINAL_SCREENSHOT = ARTIFACTS / "query_session_final.png"
 LOOK_S = 1.0  # the participant looks at each pair this long (the page ignores clicks in its first 0.25 s: repeats)
