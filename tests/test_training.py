@@ -326,3 +326,21 @@ def test_bf16_training_is_deterministic_and_another_run_than_fp32(tmp_path, monk
         assert tensor.dtype == torch.float32  # fp32 master weights
         assert tensor.numpy().tobytes() == b.best_state[name].numpy().tobytes(), name
     assert abs(a.history[-1]["val_loss"] - fp32.history[-1]["val_loss"]) < 0.1  # the same training, rounded
+
+
+def test_a_bf16_config_on_a_cpu_without_bf16_is_refused_before_any_stage(tmp_path):
+    import subprocess
+    import sys
+
+    from prefstudy.learning.train import bf16_supported
+    from tests.conftest import ROOT
+
+    if bf16_supported("cpu"):
+        pytest.skip("this CPU has native bf16")
+    config = tmp_path / "bf16.yaml"
+    config.write_text((ROOT / "configs/smoke.yaml").read_text().replace("training:\n", "training:\n  precision: bf16\n", 1))
+    env = {**__import__("os").environ, "PREFSTUDY_DATA": str(tmp_path / "data")}
+    result = subprocess.run([sys.executable, "-m", "prefstudy", "run", "--config", str(config), "--runs-dir", str(tmp_path / "runs")],
+                            cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
+    assert result.returncode == 2 and "key 'training.precision': bf16 needs native bfloat16" in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "data").exists()  # refused before stage 01

@@ -143,6 +143,19 @@ def refuse_small_dataset(config, config_path: Path) -> None:
         raise PrefstudyError(f"{config_path}: {problem}")
 
 
+def refuse_unsupported_precision(config, config_path: Path) -> None:
+    """Refuse, before any stage, ``training.precision: bf16`` on a machine without native bf16
+    (torch is imported only then)."""
+    if config.training.precision == "fp32":
+        return
+    from ..learning.train import check_precision
+
+    try:
+        check_precision(config.training)
+    except PrefstudyError as error:
+        raise PrefstudyError(f"{config_path}: {error}") from None
+
+
 def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int, done: list[str]) -> None:
     """Run the stale variants of one stage, ``training.parallel`` at a time for models."""
     todo = stale_variants(config, spec, config_path, runs_dir, force, cell_timeout_s)
@@ -192,6 +205,7 @@ def run_chain(config_path: Path, start: str | None, stop: str | None, force: boo
     done: list[str] = []
     check_roots()
     refuse_small_dataset(config, config_path)
+    refuse_unsupported_precision(config, config_path)
     # --from N: every stage before N must be fresh for this config, or N would be built on
     # another version's data
     problem = stale_problem(config, [s for s in STAGES if s.number < stages[0].number], str(config_path))
