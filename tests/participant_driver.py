@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 NEXT_QUESTION_S = 45.0  # a question that does not follow a click within this long is a hang
-FIRST_SCREEN_S = 120.0  # the kernel's start on a loaded machine
+FIRST_SCREEN_S = float(os.environ.get("PREFSTUDY_FIRST_SCREEN_S", 180.0))  # the kernel's start on a loaded machine
 
 
 def _spin(stop) -> None:

@@ -187,7 +187,7 @@ class QueryPage:
 
     def _build_reveal(self, w) -> None:
         self.inferred = w.HTML()
-        self.plan = w.Image(format="svg+xml", layout={"width": "60%"})
+        self.plan = w.Image(format="svg+xml", layout={"width": "46%"})  # the optional question and Finish stay in view at 1366x768
         self.verdict = w.RadioButtons(options=[("Yes", "yes"), ("Partly", "partly"), ("No", "no")], value=None)
         self.finish_button = w.Button(description="Finish", layout=BIG_BUTTON)
         self.finish_button.on_click(lambda _button: self.finish(self.verdict.value))
