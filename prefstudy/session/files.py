@@ -49,12 +49,12 @@ import numpy as np
 from ..core.artifacts import atomic_write_text
 from ..core.errors import ArtifactError
 from ..data.users import NONE, A, B
+from ..evaluation.active import STRATEGIES
 
 SESSION_FORMAT = 2
 ANSWER_CODES = {"A": A, "B": B, "none": NONE}
 REVEAL_ANSWERS = ("yes", "partly", "no")  # "Is this how you would want it done?"
 MODES = ("participant", "experimenter")
-STRATEGY_NAMES = ("random", "information_gain", "volume_removal", "disagreement")  # prefstudy.evaluation.active.STRATEGIES
 
 
 def now() -> str:
@@ -224,8 +224,8 @@ def _field_problem(data: dict) -> str | None:
     beta = data["assumed_beta"]
     if beta is not None and (isinstance(beta, bool) or not isinstance(beta, (int, float)) or not math.isfinite(beta) or beta <= 0):
         return f"key 'assumed_beta': {beta!r} must be a finite number > 0 or null (noise-free)"
-    if data["strategy"] not in STRATEGY_NAMES:
-        return f"key 'strategy': {data['strategy']!r} is not one of {', '.join(STRATEGY_NAMES)}"
+    if data["strategy"] not in STRATEGIES:
+        return f"key 'strategy': {data['strategy']!r} is not one of {', '.join(STRATEGIES)}"
     if data.get("mode", "participant") not in MODES:
         return f"key 'mode': {data['mode']!r} is not one of {', '.join(MODES)}"
     if not isinstance(data.get("complete", False), bool):
