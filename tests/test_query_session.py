@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -51,7 +52,9 @@ def voila(chain):
     deadline = time.time() + 90
     while time.time() < deadline:  # until the server answers
         try:
-            urllib.request.urlopen(f"http://127.0.0.1:{port}/api/status", timeout=2)
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2)
+            break
+        except urllib.error.HTTPError:  # it answers (Voilà has no /api/status: a 403 is an answer too)
             break
         except OSError:
             time.sleep(0.3)
