@@ -52,7 +52,7 @@ def voila(chain):
     deadline = time.time() + 90
     while time.time() < deadline:  # until the server answers
         try:
-            urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2)
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/api/status", timeout=2)
             break
         except urllib.error.HTTPError:  # it answers (Voilà has no /api/status: a 403 is an answer too)
             break
