@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 import time
+import urllib.error
 import urllib.request
 from pathlib import Path
 
@@ -71,6 +72,8 @@ def wait_until_serving(url: str, seconds: float = 60.0) -> bool:
     while time.time() < deadline:
         try:
             urllib.request.urlopen(f"{url}/api/status", timeout=1)
+            return True
+        except urllib.error.HTTPError:  # it answers (Voilà refuses /api/status with a 403)
             return True
         except OSError:
             time.sleep(0.5)
