@@ -85,8 +85,9 @@ lint: $(STAMP)
 unit: $(STAMP)
 	MPLBACKEND=agg $(PY) -m pytest tests -q
 
+# nbval re-executes the committed notebooks: their figures go to runs/, never over the committed ones.
 nbval: $(STAMP)
-	MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-cell-timeout=1800 \
+	PREFSTUDY_FIGURES=$(CURDIR)/runs/nbval-figures MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-cell-timeout=1800 \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks
 
 # The browser tests drive Debian's Chromium with Playwright (no browser download): install it when missing.
