@@ -99,17 +99,9 @@ def stop_trees(pids: list[int]) -> None:
     import psutil
 
     processes = [p for pid in pids for p in _descendants(pid)]
-    for p in processes:
-        try:
-            p.send_signal(signal.SIGINT)
-        except psutil.NoSuchProcess:
-            pass
+    _each(processes, lambda p: p.send_signal(signal.SIGINT))
     _, alive = psutil.wait_procs(processes, timeout=STOP_GRACE_S)
-    for p in alive:
-        try:
-            p.kill()
-        except psutil.NoSuchProcess:
-            pass
+    _each(alive, lambda p: p.kill())
     psutil.wait_procs(alive, timeout=2)
 
 
@@ -118,12 +110,19 @@ def kill_trees(pids: list[int]) -> None:
     import psutil
 
     processes = [p for pid in pids for p in _descendants(pid)]
+    _each(processes, lambda p: p.kill())
+    psutil.wait_procs(processes, timeout=2)
+
+
+def _each(processes: list, act) -> None:
+    """``act(process)`` on each process that still exists."""
+    import psutil
+
     for p in processes:
         try:
-            p.kill()
+            act(p)
         except psutil.NoSuchProcess:
             pass
-    psutil.wait_procs(processes, timeout=2)
 
 
 def stop_children(children: list[Child]) -> None:
