@@ -25,8 +25,8 @@ TORCH_INDEX_cuda := https://download.pytorch.org/whl/$(CUDA)
 TORCH_VERSION := $(shell sed -n 's/^torch==\([0-9.]*\).*/\1/p' environment.lock)
 BUILD := $(VENV)/.torch-build
 
-# (Re)create the environment when it is missing, environment.lock / pyproject.toml changed, or TORCH changed.
-$(STAMP): environment.lock pyproject.toml $(if $(filter-out $(shell cat $(BUILD) 2>/dev/null),$(TORCH)),FORCE)
+# (Re)create the environment when it is missing, a lock or pyproject.toml changed, or TORCH changed.
+$(STAMP): environment.lock environment-nodeps.lock pyproject.toml $(if $(filter-out $(shell cat $(BUILD) 2>/dev/null),$(TORCH)),FORCE)
 	@case "$(TORCH)" in local|cpu|cuda) ;; *) echo "make env: TORCH=$(TORCH) is not a build; use TORCH=local, cpu or cuda"; exit 2;; esac
 	@test -x $(PY) || python3 -m venv $(VENV)
 ifeq ($(TORCH),local)
@@ -36,6 +36,7 @@ else
 	$(PY) -m pip install -q torch==$(TORCH_VERSION)$(if $(filter cpu,$(TORCH)),+cpu) --index-url $(TORCH_INDEX_$(TORCH)) $(QUIET)
 	$(PY) -m pip install -q -r $(VENV)/lock-without-torch.txt $(QUIET)
 endif
+	$(PY) -m pip install -q --no-deps --require-hashes -r environment-nodeps.lock $(QUIET)
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e . $(QUIET)
 	@echo $(TORCH) > $(BUILD)
 	@touch $(STAMP)

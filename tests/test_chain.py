@@ -25,7 +25,8 @@ def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
             assert (tmp / "runs/smoke" / executed_name(spec, variant)).is_file()
             assert is_fresh(config, spec.id, variant)
     domain = read_manifest("smoke", "01_pddl_domain")["summary"]
-    assert domain == {"episodes": 1, "preferences": 27, "pddl_files": 85, "habitat_solution_skills": 11}
+    assert domain == {"episodes": 1, "preferences": 27, "pddl_files": 85, "habitat_solution_skills": 11,
+                      "habitat_unexplained_disagreements": 0}
     pool = read_manifest("smoke", "02_trajectory_pool")["summary"]
     assert pool["problems"] == 28 and pool["trajectories"] >= 10
     assert (tmp / "figures/smoke/storyboard.png").stat().st_size > 10_000
