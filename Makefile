@@ -44,7 +44,8 @@ endif
 FORCE:
 
 # The other readings of the split, the seed studies and the robustness study first: notebook 06 of the
-# default run reads them. Then the scaling study's CSV and figure (from its data, or its committed CSV).
+# default run reads them. Then the scaling study's CSV and figure (from its data, or its committed CSV), and
+# notebook 10, which reads the committed studies.
 reproduce: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/split_examples.yaml --to 05
@@ -53,6 +54,7 @@ reproduce: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/robustness_boltzmann.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml
 	MPLBACKEND=agg $(PY) -m prefstudy scaling
+	MPLBACKEND=agg $(PY) -m prefstudy report
 
 publish: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/ablation_pairs.yaml --to 05
@@ -62,6 +64,7 @@ publish: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/robustness_boltzmann.yaml --to 05
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/default.yaml --publish
 	MPLBACKEND=agg $(PY) -m prefstudy scaling
+	MPLBACKEND=agg $(PY) -m prefstudy report --publish
 	# the README's screenshots: Table I in JupyterLab, and the participants' page on the smoke run
 	PREFSTUDY_SCREENSHOTS=runs/publish-screenshots MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider \
 		"tests/test_browser.py::test_every_committed_notebook_reads_whole[06_results_table-1600x1000]" \

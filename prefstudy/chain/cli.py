@@ -15,7 +15,7 @@ from ..core.config import load_config
 from ..core.errors import PrefstudyError
 from .children import RUNNER_ENV
 from .lifetime import PARENT_ENV, die_with_parent
-from .runner import RUNS_ROOT, _interrupted_status, execute_stage, run_chain, terminate_as_interrupt
+from .runner import REPORT_NOTEBOOK, RUNS_ROOT, _interrupted_status, execute_stage, run_chain, terminate_as_interrupt
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,6 +48,10 @@ def main(argv: list[str] | None = None) -> int:
                           help="export: the incomplete sessions too (column complete tells them apart)")
     sessions.add_argument("--include-experimenter", action="store_true", help="export: the experimenter's sessions too")
     sub.add_parser("scaling", help="collect the scaling study (configs/scaling_*.yaml) into figures/scaling/")
+    report = sub.add_parser("report", help="notebook 10 (against the paper) from the committed studies, into runs/report/")
+    report.add_argument("--publish", action="store_true", help="copy the executed notebook back to notebooks/")
+    report.add_argument("--runs-dir", type=Path, default=RUNS_ROOT)
+    report.add_argument("--cell-timeout", type=int, default=600)
     args = parser.parse_args(argv)
     try:
         if args.command == "sessions" and args.action == "export":
@@ -75,6 +79,16 @@ def main(argv: list[str] | None = None) -> int:
             where = SCALING_CSV.relative_to(PROJECT_ROOT)
             print(f"wrote {where} and its figure: {len(table) - len(kept)} rows from the data here, "
                   f"{len(kept)} from the committed CSV (their data are absent here{': ' + ', '.join(kept) if kept else ''})")
+        elif args.command == "report":
+            from .publish import publish_notebook
+
+            notebook = PROJECT_ROOT / "notebooks" / REPORT_NOTEBOOK
+            executed = args.runs_dir / "report" / REPORT_NOTEBOOK
+            print(f"running {REPORT_NOTEBOOK}", flush=True)
+            execute_stage(notebook, executed, Path("configs/default.yaml"), args.cell_timeout)
+            print(f"executed: {executed}")
+            if args.publish:
+                publish_notebook(executed, notebook)
         elif args.command == "execute":
             die_with_parent(int(os.environ.get(RUNNER_ENV, "0")) or None)  # the runner's pid
             os.environ[PARENT_ENV] = str(os.getpid())  # the kernel dies with this process in turn

@@ -108,3 +108,16 @@ def publish(runs_dir: Path, stages: list) -> None:
             temporary.unlink(missing_ok=True)
     for _, target in staged:
         print(f"published {target}")
+
+
+def publish_notebook(executed: Path, target: Path) -> None:
+    """One executed notebook outside the chain (notebook 10) copied back to ``target``, atomically."""
+    if not executed_ok(executed):
+        raise PrefstudyError(f"{executed}: its execution failed; fix the error and run again before --publish")
+    temporary = target.with_name(f".{target.name}.publishing")
+    try:
+        _write_staged(temporary, json.dumps(publishable(json.loads(executed.read_text())), indent=1, ensure_ascii=False) + "\n")
+        os.replace(temporary, target)
+    finally:
+        temporary.unlink(missing_ok=True)
+    print(f"published {target}")

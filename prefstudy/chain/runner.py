@@ -47,6 +47,10 @@ def _select(start: str | None, stop: str | None) -> list:
     return list(STAGES[lo : hi + 1])
 
 
+# Outside the chain: it reads only committed results (python -m prefstudy report).
+REPORT_NOTEBOOK = "10_against_the_paper.ipynb"
+
+
 def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_s: int, extra: dict | None = None) -> None:
     """Run one notebook with papermill (cwd: the project root)."""
     import papermill

@@ -134,7 +134,7 @@ def evaluate_claims(rows: pd.DataFrame, claims: list[Claim], paper: pd.DataFrame
     """Our numbers for each claim, and whether it holds. Claims whose cells we lack are
     reported as ``not evaluated``. With ``paper`` (its Table I), also the paper's numbers and
     whether its own table supports the claim (:func:`paper_support`)."""
-    index = rows.set_index(["model", "beta_eval", "metric"])
+    index = rows.dropna(subset=["estimate"]).set_index(["model", "beta_eval", "metric"])  # an empty cell: not trained
     support = paper_support(claims, paper) if paper is not None else [None] * len(claims)
     out = []
     for claim, backed in zip(claims, support):

@@ -81,7 +81,8 @@ def versus_html(versus: pd.DataFrame, reading: str) -> str:
 
 def agreement_table(readings: dict[str, pd.DataFrame]) -> pd.DataFrame:
     """ρ and mean |Δ| per reading (rows)."""
-    return pd.DataFrame({name: agreement(v) for name, v in readings.items()}).T.rename_axis("reading")
+    table = pd.DataFrame({name: agreement(v) for name, v in readings.items()}).T.rename_axis("reading")
+    return table.astype({"model_cells": int})
 
 
 def versus_markdown(readings: dict[str, pd.DataFrame]) -> str:

@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 
 from ..core.artifacts import PROJECT_ROOT, atomic_write_text, read_manifest, stage_dir
 from ..core.config import StudyConfig, load_config
+from ..core.errors import ArtifactError
 
 SCALING_CONFIGS = "configs/scaling_*.yaml"
 SCALING_CSV = PROJECT_ROOT / "figures" / "scaling" / "scaling.csv"
@@ -184,3 +185,40 @@ def scaling_figure(table: pd.DataFrame) -> Figure:
     fig.tight_layout(rect=(0, legend_inches / fig.get_figheight(), 1, 1))
     return fig
 
+
+
+def read_scaling_csv(path: Path = SCALING_CSV) -> pd.DataFrame:
+    """The committed scaling study (``figures/scaling/scaling.csv``).
+
+    Raises:
+        ArtifactError: one line naming the file, when it is missing or lacks a column.
+    """
+    if not path.is_file():
+        raise ArtifactError(f"{path}: missing; restore it with git checkout, or collect it with python -m prefstudy scaling")
+    table = pd.read_csv(path)
+    missing = [c for c in COLUMNS if c not in table.columns and c != "code"]
+    if missing:
+        raise ArtifactError(f"{path}: column {missing[0]!r} is missing; recollect it with python -m prefstudy scaling")
+    return table
+
+
+def scaling_summary(table: pd.DataFrame, metric: str = "test TPR none") -> pd.DataFrame:
+    """Test TPR at β_eval = ∅ per setting (rows) and number of training sequences (columns), with
+    the paper's value at its own scale beside it.
+
+    Args:
+        table: :func:`read_scaling_csv`.
+
+    Returns:
+        Index (model, split, sizes, learning rate, patience); a column per training-sequence
+        count, then ``paper`` (its Table I, M = 2,627,664).
+    """
+    from .paper import paper_table1
+
+    reference = paper_table1()
+    paper = reference[(reference.metric == "TPR") & (reference.beta_eval == "none")].set_index("model").paper
+    keys = ["model", "split", "sizes", "learning_rate", "patience"]
+    wide = table.pivot_table(index=keys, columns="train sequences", values=metric, aggfunc="first")
+    wide.columns = [f"{n:,} seq." for n in wide.columns]
+    wide["paper"] = [paper.get(model, np.nan) for model in wide.index.get_level_values("model")]
+    return wide.rename_axis(index={"learning_rate": "learning rate"})
