@@ -54,7 +54,7 @@ CHECK = """async () => {
     for (const table of cell.querySelectorAll('.jp-OutputArea-output table')) {
       const area = table.closest('.jp-OutputArea-output');
       const wide = table.getBoundingClientRect().width, room = area.getBoundingClientRect().width;
-      if (wide > room + 1 && !/scroll(s)? sideways/.test(area.textContent))
+      if (wide > room + 1)
         problems.push(`${where}: a table ${Math.round(wide)} px wide in an output area of ${Math.round(room)} px`);
     }
   }
@@ -223,8 +223,8 @@ def test_every_committed_notebook_reads_whole(lab, notebook, size):
 
 
 def screenshot_table1(page) -> None:
-    """`notebook06_table1.png` (in :data:`SCREENSHOTS`): the window at 1600x1000, scrolled so that Table I
-    (its TPR and AOR halves, one output) starts at the top; fails unless both halves are whole in view."""
+    """`notebook06_table1.png` (in :data:`SCREENSHOTS`): the window at 1600x1000, scrolled so that Table I's
+    TPR (its two parts, the first tables of one output) starts at the top; fails unless both are whole in view."""
     no = page.get_by_role("button", name="No", exact=True)  # JupyterLab's "notified about news?" toast
     if no.count():
         no.first.click()
@@ -234,7 +234,8 @@ def screenshot_table1(page) -> None:
       const output = caption.closest('.jp-OutputArea-output');
       output.scrollIntoView({block: 'start'});
       await new Promise(r => setTimeout(r, 300));
-      const tables = [...output.querySelectorAll('table')].map(t => t.getBoundingClientRect());
+      const tables = [...output.querySelectorAll('table')].filter(t => t.caption && t.caption.textContent.startsWith('TPR'))
+        .map(t => t.getBoundingClientRect());
       const panel = root.querySelector('.jp-WindowedPanel-outer').getBoundingClientRect();
       return {tables: tables.length, top: Math.min(...tables.map(t => t.top)), bottom: Math.max(...tables.map(t => t.bottom)),
               right: Math.max(...tables.map(t => t.right)), panel: [panel.top, panel.bottom, panel.right]};

@@ -155,3 +155,21 @@ def test_expected_cost_plans_record_the_fallback_for_a_timed_out_problem(smoke_p
                                                   tmp_path / "failed", 2, np.random.default_rng(0))
     argmin = np.stack([pool_argmin(book, counts, e, SMOKE) for e in range(len(pool.episodes))], axis=1)
     assert (plans == argmin).all() and rows["timed out"].all() and rows.agree.isna().all() and len(rows) == 2
+
+
+def test_the_findings_say_which_predictors_do_no_better_than_ignoring_the_preference():
+    import pandas as pd
+
+    from prefstudy.evaluation.regret_report import _against_ignoring
+
+    # normalised regret (estimate, low, high) per β = ∅, 10, 1, 0.5: the default run's, rounded
+    values = {"hard goal only": [(0.410, 0.410, 0.410)] * 4,
+              "PR (MAP plan)": [(0.010, 0.009, 0.011), (0.198, 0.190, 0.207), (0.417, 0.408, 0.426), (0.440, 0.431, 0.448)],
+              "single_10 (MAP plan)": [(0.337, 0.330, 0.343), (0.306, 0.300, 0.311), (0.263, 0.259, 0.266), (0.307, 0.302, 0.312)]}
+    rows = pd.DataFrame([{"model": m, "beta_eval": b, "metric": "normalised regret", "estimate": e, "low": lo, "high": hi}
+                         for m, cells in values.items() for b, (e, lo, hi) in zip(("none", "10", "1", "0.5"), cells)])
+    text = _against_ignoring(rows, ["PR (MAP plan)", "single_10 (MAP plan)"])
+    assert "PR (MAP plan) removes up to 98% of it, and is no better than ignoring the preference at β = 1, worse than ignoring it at β = 0.5" in text
+    assert "single_10 (MAP plan) removes 18%–36% of it;" not in text and "single_10 (MAP plan) removes 18%–36% of it." in text
+    assert "single_10 (MAP plan) removes less than half of it at every β" in text
+    assert "PR (MAP plan) removes less" not in text

@@ -61,6 +61,37 @@ def checked_summary(rows: pd.DataFrame, agreement: pd.DataFrame, versus: pd.Data
     return beta_columns(means.loc[checked]).round(2).to_string(), summary
 
 
+def _against_ignoring(rows: pd.DataFrame, predictors: list[str]) -> str:
+    """Each predictor against planning for the hard goal alone (ignoring the preference): the
+    share of that regret it removes, and where its 95% interval says it does no better or worse."""
+    part = rows[rows.metric == "normalised regret"].set_index(["model", "beta_eval"])
+    betas = [b for b in ("none", "10", "1", "0.5") if ("hard goal only", b) in part.index]
+    ignoring = {b: float(part.loc[("hard goal only", b), "estimate"]) for b in betas}
+    betas = [b for b in betas if ignoring[b] > 0]  # a kitchen where the hard goal alone is optimal: nothing to remove
+    if not betas:
+        return "- **Against ignoring the preference:** planning for the hard goal alone has no regret here."
+    sentences, little = [], []
+    for p in predictors:
+        cells = {b: part.loc[(p, b)] for b in betas if (p, b) in part.index}
+        removed = [1 - c.estimate / ignoring[b] for b, c in cells.items()]
+        sentence = f"{p} removes " + (f"{min(removed):.0%}–{max(removed):.0%}" if min(removed) >= 0 else f"up to {max(removed):.0%}") + " of it"
+        level = [BETA_MD[b] for b, c in cells.items() if c.low <= ignoring[b] <= c.high]
+        worse = [BETA_MD[b] for b, c in cells.items() if c.low > ignoring[b]]
+        if level:
+            sentence += f", and is no better than ignoring the preference at β = {', '.join(level)}"
+        if worse:
+            sentence += f", {'and ' if not level else ''}worse than ignoring it at β = {', '.join(worse)}"
+        sentences.append(sentence)
+        if max(removed) < 0.5:
+            little.append(p)
+    text = (f"- **Against ignoring the preference** (planning for the hard goal alone, normalised regret "
+            f"{ignoring[betas[0]]:.3f}): " + "; ".join(sentences) + ".")
+    if little:
+        text += (f" {' and '.join(little)} {'removes' if len(little) == 1 else 'remove'} less than half of it at every β: "
+                 "predicting the preference that well changes too few of the robot's plans to matter to the user.")
+    return text
+
+
 def closed_loop_findings(rows: pd.DataFrame, agreement: pd.DataFrame, versus: pd.DataFrame) -> str:
     """What notebook 08 found, in words with its numbers (markdown): the best and worst
     predictors, MAP against expected-cost plans, and where SymK beat the pool."""
@@ -75,6 +106,7 @@ def closed_loop_findings(rows: pd.DataFrame, agreement: pd.DataFrame, versus: pd
                      f"{zero.loc[best, beta]:.0%} of users at zero regret), the highest {worst}'s ({column[worst]:.3f}). "
                      f"A random trajectory gives {normalised.loc['random trajectory', beta]:.3f}, the hard goal alone "
                      f"{normalised.loc['hard goal only', beta]:.3f}.")
+    lines.append(_against_ignoring(rows, predictors))
     pays = versus[versus["expected ≤ MAP"]]
     lines.append(f"- **Planning with the whole posterior** (the exact one): the expected-cost plan's mean regret is at most "
                  f"the MAP plan's at {len(pays)} of {len(versus)} noise levels ("

@@ -171,9 +171,6 @@ TABLE1_NOTES = (
 )
 
 
-NARROW = "(in a window narrower than about 1,500 px this table scrolls sideways)"
-
-
 def estimate_html(estimate: float, low: float, high: float) -> str:
     """A cell for a notebook: the estimate, and its 95% interval on a second, smaller line
     that never wraps ("0.12–0.15")."""
@@ -199,9 +196,33 @@ def estimates_html(rows: pd.DataFrame, metric: str, models: list[str], label: st
     return f"<table><caption>{metric}</caption><thead>{head}</thead><tbody>{''.join(body)}</tbody></table>"
 
 
-def table1_html(cells: pd.DataFrame, metric: str, columns: tuple = TABLE1_COLUMNS) -> str:
-    """One metric of Table I as an HTML table that fits a notebook: a header row of the
-    column groups, one of β_train, and each cell's interval on a second, smaller line."""
+# At most this many columns per table: Table I splits into its Single/Distribution half and its
+# Noisy-Distribution-and-baselines half, so that every column is in view in a 1366-px window.
+TABLE_PART_COLUMNS = 8
+
+
+def column_parts(columns: tuple) -> list[tuple]:
+    """``columns`` cut into parts of whole column groups, each at most :data:`TABLE_PART_COLUMNS` wide."""
+    groups: list[list] = []
+    for column in columns:
+        if groups and groups[-1][0][0] == column[0]:
+            groups[-1].append(column)
+        else:
+            groups.append([column])
+    parts: list[list] = [[]]
+    for group in groups:
+        if parts[-1] and len(parts[-1]) + len(group) > TABLE_PART_COLUMNS:
+            parts.append([])
+        parts[-1].extend(group)
+    return [tuple(p) for p in parts]
+
+
+def table1_html(cells: pd.DataFrame, metric: str, columns: tuple = TABLE1_COLUMNS, paper: pd.DataFrame | None = None,
+                caption: str | None = None) -> str:
+    """One metric of Table I (or of a part of its ``columns``) as an HTML table that fits a
+    notebook: a header row of the column groups, one of β_train, each cell's interval on a
+    second, smaller line and, with ``paper`` (its Table I: metric, beta_eval, model, paper), the
+    paper's value on a third; the paper's row number last."""
     groups: list[tuple[str, int]] = []
     for group, _, _ in columns:
         if groups and groups[-1][0] == group:
@@ -211,17 +232,26 @@ def table1_html(cells: pd.DataFrame, metric: str, columns: tuple = TABLE1_COLUMN
     head = "<tr><th rowspan='2'>β_eval</th>" + "".join(
         f"<th colspan='{n}' style='text-align:center'>{g}</th>" for g, n in groups) + "<th rowspan='2'>row</th></tr>"
     head += "<tr>" + "".join(f"<th style='text-align:center'>{BETA_MD[b]}</th>" for _, b, _ in columns) + "</tr>"
+    reference = paper.set_index(["metric", "beta_eval", "model"]).paper if paper is not None else None
+    wanted = [m for _, _, m in columns]
+    part = cells[(cells.metric == metric) & cells.model.isin(wanted)]
     body = []
-    part = cells[cells.metric == metric]
     for (row, beta_eval), group in part.groupby(["row", "beta_eval"], sort=False):
         values = []
-        for c in group.itertuples():
-            values.append(f"<td style='text-align:center'>{estimate_html(c.estimate, c.low, c.high)}</td>")
+        for c in group.set_index("model").reindex(wanted).itertuples():
+            text = estimate_html(c.estimate, c.low, c.high)
+            if reference is not None and (metric, beta_eval, c.Index) in reference.index:
+                text += f"<br><small style='white-space:nowrap'>paper {reference[(metric, beta_eval, c.Index)]:.2f}</small>"
+            values.append(f"<td style='text-align:center'>{text}</td>")
         body.append(f"<tr><th>{BETA_MD[beta_eval]}</th>{''.join(values)}<td>({row})</td></tr>")
-    caption = f"{metric}<br><small>{NARROW}</small>"
-    return f"<table><caption>{caption}</caption><thead>{head}</thead><tbody>{''.join(body)}</tbody></table>"
+    return f"<table><caption>{caption or metric}</caption><thead>{head}</thead><tbody>{''.join(body)}</tbody></table>"
 
 
-def table1_view(cells: pd.DataFrame, columns: tuple = TABLE1_COLUMNS) -> str:
-    """Table I for a notebook: TPR and AOR as two tables (:data:`TABLE1_NOTES` says what the marks mean)."""
-    return "".join(table1_html(cells, m, columns) for m in ("TPR", "AOR"))
+def table1_view(cells: pd.DataFrame, columns: tuple = TABLE1_COLUMNS, paper: pd.DataFrame | None = None) -> str:
+    """Table I for a notebook: TPR, then AOR, each as tables of at most :data:`TABLE_PART_COLUMNS`
+    columns (:func:`column_parts`), with the paper's value in each cell where ``paper`` gives one
+    (:data:`TABLE1_NOTES` says what the marks mean)."""
+    parts = column_parts(columns)
+    return "".join(
+        table1_html(cells, metric, part, paper, f"{metric} ({i + 1} of {len(parts)})" if len(parts) > 1 else metric)
+        for metric in ("TPR", "AOR") for i, part in enumerate(parts))
