@@ -73,10 +73,12 @@ publish: $(STAMP)
 
 # A query session for a person (notebook 09 served by Voila): reads the default run's artifacts.
 SESSION_PORT ?= 8866
+# SESSION_STRATEGY=learned_information_gain: the page chooses each query on the learned posterior (notebook 07's)
+SESSION_STRATEGY ?=
 session: $(STAMP)
 	@test -f data/default/03_simulated_users/costs.npz || { echo "make session: run make reproduce first: the session reads the default run's artifacts"; exit 2; }
 	@echo "Query session: open http://127.0.0.1:$(SESSION_PORT)/ in a browser (Ctrl-C stops the server; ?experimenter=1 for the experimenter's view); answers go to data/default/sessions/"
-	@$(PY) -m prefstudy sessions page --config configs/default.yaml --out runs/session/09_query_session.ipynb  # notebook 09 less its note to the reader; checks the consent text
+	@$(PY) -m prefstudy sessions page --config configs/default.yaml --out runs/session/09_query_session.ipynb $(if $(SESSION_STRATEGY),--strategy $(SESSION_STRATEGY))  # notebook 09 less its note to the reader; checks the consent text
 	MPLBACKEND=agg $(VENV)/bin/voila runs/session/09_query_session.ipynb --no-browser --port=$(SESSION_PORT) --Voila.ip=127.0.0.1 \
 		--MappingKernelManager.cull_idle_timeout=600 --MappingKernelManager.cull_interval=60
 

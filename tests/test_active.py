@@ -69,3 +69,32 @@ def test_sessions_are_reproducible_from_the_seed_and_match_the_naive_loop():
     assert (a.answers != c.answers).any()
     naive = run_sessions_naive(pool, true, episode, "information_gain", 5, user, user, seed=7)
     assert (naive == a.asked).all()
+
+
+def test_a_learned_posterior_equal_to_the_exact_one_asks_and_scores_the_same():
+    from prefstudy.evaluation.active import queries_to_match_random, study_curves
+
+    pool = hand_pool()
+    learned = {"none": pool.likelihood(CHOICE, None), "1": pool.likelihood(CHOICE, 1.0)}
+    runs, curves = study_curves(pool, np.array([0, 1, 2]), CHOICE, (None, 1.0), 30, 2, seed=4, draws=20, learned=learned)
+    exact = curves[curves.posterior == "exact"].drop(columns=["posterior", "low", "high"]).reset_index(drop=True)
+    mine = curves[curves.posterior == "learned"]
+    assert set(mine.strategy) == {"random", "information_gain", "disagreement"}
+    same = exact[exact.strategy.isin(mine.strategy)].reset_index(drop=True)
+    assert same.equals(mine.drop(columns=["posterior", "low", "high"]).reset_index(drop=True))
+    assert np.array_equal(runs[("learned", "information_gain", "none", "none")].asked, runs[("exact", "information_gain", "none", "none")].asked)
+    matched = queries_to_match_random(curves)
+    assert set(matched.posterior) == {"exact", "learned"} and "volume_removal" in matched.columns
+
+
+def test_an_uninformative_learned_posterior_never_reaches_random_on_the_exact_one():
+    from prefstudy.evaluation.active import queries_to_match_random, study_curves
+
+    pool = hand_pool()
+    flat = np.full(pool.likelihood(CHOICE, None).shape, 1 / 3)  # answers say nothing about the preference
+    _, curves = study_curves(pool, np.array([0, 1, 2]), CHOICE, (None,), 60, 2, seed=4, draws=20, learned={"none": flat})
+    learned = curves[(curves.posterior == "learned") & (curves.metric == "TPR")]
+    exact = curves[(curves.posterior == "exact") & (curves.metric == "TPR") & (curves.strategy == "information_gain")]
+    assert learned.estimate.max() < 0.6 < exact.estimate.max()  # chance is 1/3; two noise-free queries identify all three
+    assert np.allclose(learned.estimate, 1 / 3, atol=0.2)  # every strategy: a MAP drawn among ties, chance
+    assert queries_to_match_random(curves).set_index("posterior").loc["exact", "information_gain"] == "1"

@@ -195,3 +195,24 @@ def test_the_fused_encoder_equals_the_packed_bilstm_in_outputs_and_gradients(poo
     # the parameters are nn.LSTM's own: checkpoints of the packed encoder load unchanged
     assert [n for n in encoder.state_dict() if n.startswith("lstm.")] == [
         f"lstm.{w}_l0{s}" for s in ("", "_reverse") for w in ("weight_ih", "weight_hh", "bias_ih", "bias_hh")]
+
+
+def test_the_learned_posterior_after_any_number_of_queries_is_the_product_of_answer_probabilities():
+    """What active selection on the learned posterior relies on: the compositional model's posterior
+    after k queries equals the normalised product of its per-query answer probabilities, for every k,
+    and the answer probabilities are symmetric in the order the pair is shown."""
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    torch.manual_seed(3)
+    model = build_model(tiny_config(), HEADS, pool, "compositional").eval()
+    generator = torch.Generator().manual_seed(0)
+    queries = torch.randint(0, 4, (6, 5, 2), generator=generator)
+    choices = torch.randint(0, 3, (6, 5), generator=generator)
+    with torch.no_grad():
+        probabilities = model.answer_probabilities(pool, queries.reshape(-1, 2)).reshape(6, 5, -1, 3)
+        torch.testing.assert_close(probabilities.sum(dim=-1), torch.ones(probabilities.shape[:-1]))
+        for k in range(1, 6):
+            picked = probabilities[:, :k].gather(3, choices[:, :k, None, None].expand(6, k, probabilities.shape[2], 1))[..., 0]
+            product = torch.softmax(picked.log().sum(dim=1), dim=1)
+            torch.testing.assert_close(model.posterior(pool, queries[:, :k], choices[:, :k]), product, rtol=1e-4, atol=1e-6)
+        swapped = model.answer_probabilities(pool, queries.reshape(-1, 2).flip(1)).reshape(6, 5, -1, 3)
+        torch.testing.assert_close(swapped[..., [1, 0, 2]], probabilities, rtol=1e-4, atol=1e-6)

@@ -39,13 +39,13 @@ FINAL_SCREENSHOT = ARTIFACTS / "query_session_final.png"
 LOOK_S = 1.0  # the participant looks at each pair this long (the page ignores clicks in its first 0.25 s: repeats)
 
 
-@pytest.fixture
-def voila(chain):
+def serve(chain, **parameters):
+    """Voilà serving notebook 09 (with the experimenter's ``parameters``) on the chain's artifacts."""
     port = free_port()
     env = {**os.environ, "MPLBACKEND": "agg"}  # chain's PREFSTUDY_DATA / _FIGURES are set by its fixture
     from prefstudy.session.page import write_participant_notebook
 
-    served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", chain / "session/09_query_session.ipynb")
+    served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", chain / "session/09_query_session.ipynb", **parameters)
     server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), str(served), "--no-browser", f"--port={port}", "--Voila.ip=127.0.0.1"],
                               cwd=ROOT, env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -61,6 +61,17 @@ def voila(chain):
     yield f"http://127.0.0.1:{port}/", chain / "data/smoke"
     server.terminate()
     server.wait(timeout=20)
+
+
+@pytest.fixture
+def voila(chain):
+    yield from serve(chain)
+
+
+@pytest.fixture
+def voila_learned(chain):
+    # the smoke run trains the compositional model at β = 1 only
+    yield from serve(chain, strategy="learned_information_gain", assumed_beta="1")
 
 
 def page_state(page) -> dict:
@@ -282,3 +293,46 @@ def test_five_participants_at_once_on_a_busy_machine_see_every_screen_right(voil
         record = saved(data, visit.session)
         assert record["complete"] and record["finished_at"] and len(record["answers"]) == 10 and record["revealed_preference"] is not None
         assert max(visit.clicks_s) < NEXT_QUESTION_S
+
+
+def test_a_participant_answers_ten_queries_chosen_on_the_learned_posterior(voila_learned):
+    """The page with ``strategy: learned_information_gain``: each query is the one information gain
+    picks on the compositional model's posterior (stage 07's learned likelihood, read without torch)
+    given the answers before it, not the exact posterior's pick, and the session records the strategy."""
+    from prefstudy.data.posterior import entropy, sequence_log_posterior
+    from prefstudy.evaluation.active import (
+        LEARNED_LIKELIHOOD,
+        first_best,
+        load_learned_likelihood,
+        scores,
+        test_query_pool,
+    )
+    from prefstudy.session.files import ANSWER_CODES, read_session
+    from tests.participant_driver import Participant, expected_storyboards, run_participants, study_of
+
+    url, data = voila_learned
+    study = study_of(data, load_config(ROOT / "configs/smoke.yaml"))
+    (visit,) = run_participants(url + "?config=configs/smoke.yaml", [Participant(study, 7, expected_storyboards(study[2]))], CHROMIUM)
+    assert not visit.problems, visit.problems
+    record = read_session(data / "sessions" / f"{visit.session}.json")
+    assert record.strategy == "learned_information_gain" and record.assumed_beta == 1.0 and len(record.answers) == 10
+    costs, choice, pool, _ = study
+    candidates = test_query_pool(pool.episode_index, costs, load_config(ROOT / "configs/smoke.yaml"))
+    members = np.flatnonzero(candidates.episode == record.episode)
+    learned = load_learned_likelihood(data / "07_active_queries" / LEARNED_LIKELIHOOD, candidates, "1")[members]
+    exact = candidates.likelihood(choice, 1.0)[members]
+    pairs = [tuple(p) for p in candidates.pairs[members]]
+    asked, codes, differs = [], [], 0
+    for answer in record.answers:
+        def pick(likelihood):
+            log_post = sequence_log_posterior(likelihood[asked], np.array(codes, dtype=np.int64))
+            post = np.exp(log_post - log_post.max())
+            score = scores("information_gain", (post / post.sum())[None, :], likelihood, entropy(likelihood))[0]
+            score[asked] = -np.inf
+            return int(first_best(score))
+        chosen = pairs.index(tuple(answer["pair"]))
+        assert chosen == pick(learned), f"query {answer['query']}: not the learned posterior's information-gain pick"
+        differs += chosen != pick(exact)
+        asked.append(chosen)
+        codes.append(ANSWER_CODES[answer["answer"]])
+    assert differs > 0  # the learned posterior chose otherwise than the exact one would have, at least once

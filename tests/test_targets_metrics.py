@@ -7,7 +7,7 @@ from prefstudy.data.baselines import perfectly_rational, uniform_chance
 from prefstudy.data.posterior import exact_posterior, map_preference, marginals
 from prefstudy.data.targets import answer_codes, consistent_mask, group_ids, pmf_targets
 from prefstudy.data.users import A, B
-from prefstudy.evaluation.metrics import accepted_output_rate, bootstrap_interval, head_accuracy, true_positive_rate
+from prefstudy.measures.metrics import accepted_output_rate, bootstrap_interval, head_accuracy, true_positive_rate
 
 # three preferences over two heads of two values: p0 = (0, 0), p1 = (0, 1), p2 = (1, 0)
 VALUES = np.array([[0, 0], [0, 1], [1, 0]])

@@ -13,8 +13,8 @@ from pathlib import Path
 from ..core.artifacts import PROJECT_ROOT
 from ..core.config import load_config
 from ..core.errors import PrefstudyError
+from ..core.lifetime import PARENT_ENV, die_with_parent
 from .children import RUNNER_ENV
-from .lifetime import PARENT_ENV, die_with_parent
 from .runner import REPORT_NOTEBOOK, RUNS_ROOT, _interrupted_status, execute_stage, run_chain, terminate_as_interrupt
 
 
@@ -47,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     sessions.add_argument("--include-incomplete", action="store_true",
                           help="export: the incomplete sessions too (column complete tells them apart)")
     sessions.add_argument("--include-experimenter", action="store_true", help="export: the experimenter's sessions too")
+    sessions.add_argument("--strategy", help="page: how the page chooses each next query (default: notebook 09's, "
+                          "information_gain; learned_information_gain chooses on the learned posterior)")
+    sessions.add_argument("--assumed-beta", help="page: the β the page's posterior assumes (default: notebook 09's, 10)")
     sub.add_parser("scaling", help="collect the scaling study (configs/scaling_*.yaml) into figures/scaling/")
     report = sub.add_parser("report", help="notebook 10 (against the paper) from the committed studies, into runs/report/")
     report.add_argument("--publish", action="store_true", help="copy the executed notebook back to notebooks/")
@@ -68,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
                 load_config(args.config)
                 consent_html(args.config)
             out = args.out or RUNS_ROOT / "session" / "09_query_session.ipynb"
-            print(f"wrote {write_participant_notebook(PROJECT_ROOT / 'notebooks/09_query_session.ipynb', out)}")
+            print(f"wrote {write_participant_notebook(PROJECT_ROOT / 'notebooks/09_query_session.ipynb', out, args.strategy, args.assumed_beta)}")
         elif args.command == "scaling":
             from ..evaluation.scaling import SCALING_CONFIGS, SCALING_CSV, write_scaling
 

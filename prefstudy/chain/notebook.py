@@ -10,7 +10,7 @@ from typing import Any
 from ..core.artifacts import PROJECT_ROOT
 from ..core.config import StudyConfig, load_config
 from ..core.errors import ConfigError
-from .lifetime import kernel_dies_with_its_child
+from ..core.lifetime import kernel_dies_with_its_child
 
 _EFFECTIVE: dict[str, Any] = {}
 

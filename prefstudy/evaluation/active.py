@@ -15,11 +15,16 @@ The answer probabilities of every (pair, preference, outcome) are computed once;
 step for all sessions of an episode is a matrix product of their posteriors with that table,
 never a Python loop over sessions (:func:`run_sessions`; :func:`run_sessions_naive` is the
 per-session reference for the benchmark and tests).
+
+The same strategies also run on the **learned posterior** (:func:`learned_likelihoods`): the
+compositional model's answer probabilities take the place of the exact choice model's, both
+for choosing the next query and for the posterior whose MAP is scored.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -245,14 +250,92 @@ def model_inputs(pool: QueryPool, sessions: Sessions, steps: int, rng: np.random
     return queries, np.where(flip, swapped, answers).astype(np.int64)
 
 
-def study_curves(pool: QueryPool, test_preferences: np.ndarray, choice: ChoiceModel, levels: tuple, count: int, queries: int,
-                 seed: int, draws: int = 200, misspecified: tuple[tuple, ...] = ()) -> tuple[dict, object]:
-    """Every strategy at every noise level (assumed beta = the users' beta), and the
-    ``misspecified`` (users' beta, assumed beta) cases.
+# The strategies run on the learned posterior (volume removal behaves as disagreement here, notebook 07).
+LEARNED_STRATEGIES = ("random", "information_gain", "disagreement")
+# The learned posterior at an assumed beta: the compositional model trained at that beta.
+LEARNED_MODEL = "compositional_single_{}"
+
+
+def learned_likelihoods(config, space, trajectories: tuple, models_folder, pool: QueryPool, betas: tuple,
+                        model: str = LEARNED_MODEL) -> dict[str, np.ndarray]:
+    """The learned posterior's likelihood of every candidate query, per assumed beta.
 
     Returns:
-        ({(strategy, beta label, assumed label): Sessions}, a DataFrame with one row per
-        (strategy, beta, assumed, metric, query): estimate, low, high).
+        beta label -> shape (Q, |P|, 3), P(answer | pair, p) under ``model`` (a model name with
+        ``{}`` for the beta label) trained at that beta
+        (:meth:`~prefstudy.learning.model.CompositionalPreferenceNet.answer_probabilities`);
+        betas whose model was not trained are left out.
+    """
+    import torch
+
+    from ..data.users import beta_label
+    from ..learning.model import pool_tensors
+    from ..learning.training_stage import load_trained
+
+    tensors = pool_tensors(trajectories, config.training.with_state)
+    out = {}
+    for beta in betas:
+        label = beta_label(beta)
+        trained = load_trained(config, space, tensors, models_folder, model.format(label))
+        if trained is not None:
+            with torch.no_grad():
+                out[label] = trained.answer_probabilities(tensors, torch.as_tensor(pool.pairs)).double().numpy()
+    return out
+
+
+# What a session with a person can use: the exact posterior's strategies, and those on the learned posterior.
+LEARNED_PREFIX = "learned_"
+SESSION_STRATEGIES = (*STRATEGIES, *(LEARNED_PREFIX + s for s in LEARNED_STRATEGIES if s != "random"))
+LEARNED_LIKELIHOOD = "learned_likelihood.npz"
+
+
+def save_learned_likelihoods(path, pool: QueryPool, likelihoods: dict[str, np.ndarray]) -> None:
+    """Stage 07's :data:`LEARNED_LIKELIHOOD`: the candidate pairs and, per beta label, their
+    learned answer probabilities, so that the participants' page selects on the learned
+    posterior without importing torch."""
+    from ..core.artifacts import atomic_save_npz
+
+    atomic_save_npz(path, pairs=pool.pairs, **{f"beta_{label}": v for label, v in likelihoods.items()})
+
+
+def load_learned_likelihood(path, pool: QueryPool, beta_label: str) -> np.ndarray:
+    """The learned answer probabilities of ``pool``'s pairs at ``beta_label`` (shape (Q, |P|, 3)).
+
+    Raises:
+        ArtifactError: one line naming the file: missing, for other pairs, or without that beta.
+    """
+    from ..core.artifacts import load_npz
+    from ..core.errors import ArtifactError
+
+    if not Path(path).is_file():
+        raise ArtifactError(f"{path}: missing; the learned strategies need notebook 07's output: "
+                            "python -m prefstudy run --config <config> --to 07")
+    arrays = load_npz(Path(path), mmap=False)
+    if not np.array_equal(arrays["pairs"], pool.pairs):
+        raise ArtifactError(f"{path}: key 'pairs' holds other candidate pairs than this study's test split; rerun notebook 07")
+    key = f"beta_{beta_label}"
+    if key not in arrays:
+        have = ", ".join(k[5:] for k in arrays if k.startswith("beta_")) or "none"
+        raise ArtifactError(f"{path}: no learned posterior at β = {beta_label} (trained: {have}); train "
+                            f"{LEARNED_MODEL.format(beta_label)} or assume another β")
+    return np.asarray(arrays[key])
+
+
+def study_curves(pool: QueryPool, test_preferences: np.ndarray, choice: ChoiceModel, levels: tuple, count: int, queries: int,
+                 seed: int, draws: int = 200, misspecified: tuple[tuple, ...] = (), learned: dict[str, np.ndarray] | None = None,
+                 user_choice: ChoiceModel | None = None, strategies: tuple[str, ...] = STRATEGIES) -> tuple[dict, object]:
+    """Every strategy at every noise level (assumed beta = the users' beta), and the
+    ``misspecified`` (users' beta, assumed beta) cases: first on the exact posterior (``choice``
+    at the assumed beta), then on the learned one where ``learned`` has the assumed beta.
+
+    Args:
+        learned: :func:`learned_likelihoods`.
+        user_choice: the users' choice model, when it is not ``choice`` (the robustness study's
+            two-option Boltzmann users, whom the exact posterior then misspecifies).
+
+    Returns:
+        ({(posterior, strategy, beta label, assumed label): Sessions}, a DataFrame with one row
+        per (posterior, strategy, beta, assumed, metric, query): estimate, low, high).
     """
     import pandas as pd
 
@@ -263,16 +346,22 @@ def study_curves(pool: QueryPool, test_preferences: np.ndarray, choice: ChoiceMo
     clean = pool.clean_answers(choice.tau)
     runs, rows = {}, []
     cases = [(b, b) for b in levels] + list(misspecified)
-    for beta, assumed in cases:
-        user, likelihood = pool.likelihood(choice, beta), pool.likelihood(choice, assumed)
-        for strategy in STRATEGIES:
-            sessions = run_sessions(pool, true, episode, strategy, queries, user, likelihood, seed)
-            key = (strategy, beta_label(beta), beta_label(assumed))
-            runs[key] = sessions
-            for metric, hits in step_metrics(sessions, clean).items():
-                for step, (est, low, high) in enumerate(curve(hits, rng, draws), start=1):
-                    rows.append({"strategy": strategy, "beta": key[1], "assumed": key[2], "metric": metric, "queries": step,
-                                 "estimate": est, "low": low, "high": high})
+    sources = [("exact", lambda assumed: pool.likelihood(choice, assumed), strategies),
+               ("learned", lambda assumed: (learned or {}).get(beta_label(assumed)), tuple(s for s in strategies if s in LEARNED_STRATEGIES))]
+    for posterior, likelihood_at, chosen in sources:
+        for beta, assumed in cases:
+            likelihood = likelihood_at(assumed)
+            if likelihood is None:
+                continue
+            user = pool.likelihood(user_choice or choice, beta)
+            for strategy in chosen:
+                sessions = run_sessions(pool, true, episode, strategy, queries, user, likelihood, seed)
+                key = (posterior, strategy, beta_label(beta), beta_label(assumed))
+                runs[key] = sessions
+                for metric, hits in step_metrics(sessions, clean).items():
+                    for step, (est, low, high) in enumerate(curve(hits, rng, draws), start=1):
+                        rows.append({"posterior": posterior, "strategy": strategy, "beta": key[2], "assumed": key[3],
+                                     "metric": metric, "queries": step, "estimate": est, "low": low, "high": high})
     return runs, pd.DataFrame(rows)
 
 
@@ -281,7 +370,7 @@ def queries_needed(curves, reference: str = "random", metric: str = "TPR", fract
     noise-free TPR that ``reference`` reaches after all queries (None: not within L)."""
     import pandas as pd
 
-    part = curves[curves.metric == metric]
+    part = curves[(curves.metric == metric) & (curves.posterior == "exact")]
     clean = part[(part.strategy == reference) & (part.beta == "none") & (part.assumed == "none")]
     target = fraction * float(clean[clean.queries == clean.queries.max()].estimate.iloc[0])
     rows = []
@@ -291,6 +380,33 @@ def queries_needed(curves, reference: str = "random", metric: str = "TPR", fract
         rows.append({"strategy": strategy, "β (users)": beta, "β (assumed)": assumed, "target TPR": round(target, 3),
                      "queries needed": str(needed) if needed else f"not within {len(est)}",
                      f"TPR after {len(est)}": round(float(est[-1, 0]), 3)})
+    return pd.DataFrame(rows)
+
+
+def queries_to_match_random(curves, metric: str = "TPR"):
+    """Per (posterior, users' beta, assumed beta): the queries each strategy needs to reach the
+    TPR that random queries reach after all L on the same posterior (None: not within L).
+
+    Returns:
+        A DataFrame: posterior, β (users), β (assumed), random's TPR after L, then one column
+        per strategy other than random (the queries needed, or "not within L").
+    """
+    import pandas as pd
+
+    part = curves[curves.metric == metric]
+    last = int(part.queries.max())
+    rows = []
+    for (posterior, beta, assumed), group in part.groupby(["posterior", "beta", "assumed"], sort=False):
+        by = {s: g.sort_values("queries")[["estimate", "low", "high"]].to_numpy() for s, g in group.groupby("strategy", sort=False)}
+        if "random" not in by:
+            continue
+        target = float(by["random"][-1, 0])
+        row = {"posterior": posterior, "β (users)": beta, "β (assumed)": assumed, f"random's TPR after {last}": round(target, 3)}
+        for strategy, est in by.items():
+            if strategy != "random":
+                needed = queries_to_reach(est, target)
+                row[strategy] = str(needed) if needed else f"not within {last}"
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -325,8 +441,8 @@ def learned_curves(config, runs: dict, pool: QueryPool, trajectories: tuple, spa
         if model is None:
             continue
         spec = ModelSpec.parse(name, config.training.architecture)
-        for (strategy, beta, assumed), sessions in runs.items():
-            if strategy not in strategies or beta != assumed:
+        for (posterior, strategy, beta, assumed), sessions in runs.items():
+            if posterior != "exact" or strategy not in strategies or beta != assumed:
                 continue
             total = sessions.asked.shape[1]
             steps = range(1, total + 1) if spec.architecture != "concat" else (total,)
@@ -343,6 +459,7 @@ def active_findings(curves, needed, learned, queries: int) -> str:
     :func:`study_curves`' curves, :func:`queries_needed` and :func:`learned_curves`."""
     from .table import BETA_MD
 
+    curves = curves[curves.posterior == "exact"]
     tpr = curves[(curves.metric == "TPR") & (curves.queries == queries)].set_index(["strategy", "beta", "assumed"]).estimate
     matched = [b for b in ("none", "10", "1", "0.5") if any(k[1] == b and k[2] == b for k in tpr.index)]
     strategies = list(dict.fromkeys(k[0] for k in tpr.index))
@@ -392,4 +509,45 @@ def active_findings(curves, needed, learned, queries: int) -> str:
             lines.append(f"- **{model} on active queries:** its TPR changes by {shifts.min():+.3f} to {shifts.max():+.3f} "
                          "against random queries (over strategies and β), the effect of asking it queries unlike its "
                          "training data.")
+    return "\n".join(lines)
+
+
+def learned_posterior_findings(curves, matched, robust=None, robust_matched=None) -> str:
+    """What the learned posterior did in notebook 07, in words with its numbers (markdown).
+
+    Args:
+        curves: :func:`study_curves` with a learned posterior; matched: its :func:`queries_to_match_random`.
+        robust, robust_matched: the same on users of a choice model neither posterior assumes.
+    """
+    from .table import BETA_MD
+
+    last = int(curves.queries.max())
+    tpr = curves[(curves.metric == "TPR") & (curves.queries == last)].set_index(["posterior", "strategy", "beta", "assumed"]).estimate
+    if not any(k[0] == "learned" for k in tpr.index):
+        return "- **The learned posterior:** no compositional model is trained in this run, so it chose no query."
+    lines = []
+    for row in matched[(matched.posterior == "learned") & (matched["β (users)"] == matched["β (assumed)"])].itertuples(index=False):
+        beta = row[1]
+        learned = {s: float(tpr[("learned", s, beta, beta)]) for s in LEARNED_STRATEGIES if ("learned", s, beta, beta) in tpr.index}
+        exact = {s: float(tpr[("exact", s, beta, beta)]) for s in LEARNED_STRATEGIES if ("exact", s, beta, beta) in tpr.index}
+        needed = matched.loc[(matched.posterior == "learned") & (matched["β (users)"] == beta), "information_gain"].iloc[0]
+        lines.append(f"- **Users at β = {BETA_MD[beta]}, learned posterior:** information gain reaches random's {last}-query TPR "
+                     f"({learned['random']:.3f}) after {needed} queries, and {learned['information_gain']:.3f} after {last} "
+                     f"(exact posterior: {exact.get('information_gain', float('nan')):.3f}; disagreement {learned.get('disagreement', float('nan')):.3f}).")
+    if robust is not None and robust_matched is not None:
+        both = robust[(robust.metric == "TPR") & (robust.queries == last)].set_index(["posterior", "strategy", "beta", "assumed"]).estimate
+        parts = []
+        for (posterior, strategy, beta, assumed), value in both.items():
+            if strategy != "information_gain" or beta != assumed or (posterior, strategy, beta, assumed) not in tpr.index:
+                continue
+            own = float(tpr[(posterior, strategy, beta, assumed)])
+            parts.append((posterior, beta, own, float(value)))
+        if parts:
+            drops = {p: [own - other for q, _, own, other in parts if q == p] for p in ("exact", "learned")}
+            text = "; ".join(f"{p} at β = {BETA_MD[b]}: {own:.3f} → {other:.3f}" for p, b, own, other in parts)
+            worse = max((p for p in drops if drops[p]), key=lambda p: float(np.mean(drops[p])))
+            lines.append(f"- **On users neither posterior assumes** (two-option Boltzmann; information gain, TPR after {last}, "
+                         f"three-outcome users → Boltzmann users): {text}. The {worse} posterior degrades more "
+                         f"(by {float(np.mean(drops[worse])):.3f} on average against "
+                         f"{float(np.mean(drops['learned' if worse == 'exact' else 'exact'] or [0.0])):.3f}).")
     return "\n".join(lines)

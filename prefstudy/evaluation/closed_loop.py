@@ -30,6 +30,7 @@ from ..core.artifacts import atomic_write_text
 from ..core.config import StudyConfig
 from ..core.errors import PlanningError
 from ..data.users import beta_label
+from ..measures.metrics import bootstrap_interval
 from ..planning.compile import PlanningTask, expected_cost_task, planning_task
 from ..planning.features import trajectory_features
 from ..planning.planner import PLANNERS, PlannerResult, solve_all
@@ -37,7 +38,6 @@ from ..planning.pool import TrajectoryPool
 from ..planning.preferences import PreferenceSpace, cost_matrix
 from ..planning.trajectory import Trajectory, ground_for_pddl, replay, to_habitat_vocabulary
 from ..planning.validate import UPValidator
-from .metrics import bootstrap_interval
 
 
 @dataclass
@@ -301,7 +301,7 @@ def run_closed_loop(context, pool: TrajectoryPool, space: PreferenceSpace, confi
     """Every predictor's plans for every test user in every episode, judged by the true preference.
 
     Args:
-        context: the test split (:func:`prefstudy.evaluation.scoring.test_context`).
+        context: the test split (:func:`prefstudy.measures.scoring.test_context`).
         predictors: learned predictors by role, each ``(name, fn)`` where ``fn(queries, choices,
             beta_eval)`` gives preference ids of shape (M,) (a MAP model), a posterior of shape
             (M, |P|) (a model with one, planned both ways) or None (none for that beta); an

@@ -242,12 +242,28 @@ class SetPreferenceNet(PreferenceNet):
         return [head(z) for head in self.heads]
 
 
-def choice_log_likelihood(diff: torch.Tensor, choices: torch.Tensor, beta: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
-    """log P(c | diff) of the three-outcome choice model of :mod:`prefstudy.data.users`, stably.
+def choice_log_probabilities(diff: torch.Tensor, beta: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+    """log P(answer | diff) of the three-outcome choice model of :mod:`prefstudy.data.users`, stably.
 
     P(a) = sigmoid(beta (diff - tau)), P(b) = sigmoid(beta (-diff - tau)), and
     P(none) = sigmoid(beta (tau - diff)) sigmoid(beta (diff + tau)) (1 - exp(-2 beta tau)),
     which is 1 - P(a) - P(b) written without cancellation.
+
+    Args:
+        diff: any shape (...), cost(b) - cost(a).
+        beta, tau: scalars, > 0.
+
+    Returns:
+        Shape (..., 3): the answers a, b and no preference.
+    """
+    log_a = F.logsigmoid(beta * (diff - tau))
+    log_b = F.logsigmoid(beta * (-diff - tau))
+    log_none = F.logsigmoid(beta * (tau - diff)) + F.logsigmoid(beta * (diff + tau)) + torch.log(-torch.expm1(-2 * beta * tau))
+    return torch.stack([log_a, log_b, log_none], dim=-1)
+
+
+def choice_log_likelihood(diff: torch.Tensor, choices: torch.Tensor, beta: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
+    """log P(S | p) under :func:`choice_log_probabilities`.
 
     Args:
         diff: shape (B, L, P), cost(b) - cost(a) under each preference.
@@ -257,10 +273,7 @@ def choice_log_likelihood(diff: torch.Tensor, choices: torch.Tensor, beta: torch
     Returns:
         Shape (B, P): log P(S | p), summed over the L queries.
     """
-    log_a = F.logsigmoid(beta * (diff - tau))
-    log_b = F.logsigmoid(beta * (-diff - tau))
-    log_none = F.logsigmoid(beta * (tau - diff)) + F.logsigmoid(beta * (diff + tau)) + torch.log(-torch.expm1(-2 * beta * tau))
-    per_choice = torch.stack([log_a, log_b, log_none], dim=-1)  # (B, L, P, 3)
+    per_choice = choice_log_probabilities(diff, beta, tau)  # (B, L, P, 3)
     index = choices[:, :, None, None].expand(*diff.shape, 1)
     return per_choice.gather(3, index)[..., 0].sum(dim=1)
 
@@ -318,6 +331,16 @@ class CompositionalPreferenceNet(PreferenceNet):
         """P(p | S) over all of P. Shapes (B, L, 2), (B, L) -> (B, P)."""
         unique, inverse = torch.unique(queries, return_inverse=True)
         return self.log_posterior(self.feature(self.encoder(pool, unique)[inverse]), choices).exp()
+
+    def answer_probabilities(self, pool: PoolTensors, pairs: torch.Tensor) -> torch.Tensor:
+        """P(answer | pair, p) under the learned features and choice model: the likelihood one
+        answered query contributes to :meth:`posterior` (whose prior is uniform), so the posterior
+        after any number of queries is the normalised product of these. Shapes (Q, 2) ->
+        (Q, |P|, 3), the answers a (the pair's first), b and no preference."""
+        unique, inverse = torch.unique(pairs, return_inverse=True)
+        features = self.feature(self.encoder(pool, unique))[inverse]  # (Q, 2, d)
+        diff = (features[:, 1] - features[:, 0]) @ self.preference_weights().T  # (Q, P)
+        return choice_log_probabilities(diff, self.beta, self.tau).exp()
 
     def _combine_features(self, features: torch.Tensor, choices: torch.Tensor) -> list[torch.Tensor]:
         """Per-head log-marginals from trajectory features of shape (B, L, 2, d)."""

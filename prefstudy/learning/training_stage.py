@@ -14,9 +14,10 @@ from ..core.artifacts import load_npz
 from ..core.config import StudyConfig, split_model_name
 from ..data.dataset import load_choice_model, load_split
 from ..data.posterior import exact_posterior, marginals
+from ..data.target_files import load_pmf
 from ..data.users import beta_label
-from ..evaluation.metrics import correct
-from ..evaluation.scoring import TestContext, evaluate, load_pmf
+from ..measures.metrics import correct
+from ..measures.scoring import TestContext, evaluate
 from ..planning.pool import TrajectoryPool
 from ..planning.preferences import PreferenceSpace
 from .model import PoolTensors, pool_tensors

@@ -49,7 +49,7 @@ import numpy as np
 from ..core.artifacts import atomic_write_text
 from ..core.errors import ArtifactError
 from ..data.users import NONE, A, B
-from ..evaluation.active import STRATEGIES
+from ..evaluation.active import SESSION_STRATEGIES
 
 SESSION_FORMAT = 2
 ANSWER_CODES = {"A": A, "B": B, "none": NONE}
@@ -224,8 +224,8 @@ def _field_problem(data: dict) -> str | None:
     beta = data["assumed_beta"]
     if beta is not None and (isinstance(beta, bool) or not isinstance(beta, (int, float)) or not math.isfinite(beta) or beta <= 0):
         return f"key 'assumed_beta': {beta!r} must be a finite number > 0 or null (noise-free)"
-    if data["strategy"] not in STRATEGIES:
-        return f"key 'strategy': {data['strategy']!r} is not one of {', '.join(STRATEGIES)}"
+    if data["strategy"] not in SESSION_STRATEGIES:
+        return f"key 'strategy': {data['strategy']!r} is not one of {', '.join(SESSION_STRATEGIES)}"
     if data.get("mode", "participant") not in MODES:
         return f"key 'mode': {data['mode']!r} is not one of {', '.join(MODES)}"
     if not isinstance(data.get("complete", False), bool):

@@ -31,6 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import ConfigError
+from ..data.users import beta_label
+from ..evaluation.active import LEARNED_MODEL, LEARNED_PREFIX
 from .drawings import Drawings, marginal_svg
 from .files import REVEAL_ANSWERS, session_path
 from .query import QuerySession
@@ -277,7 +279,10 @@ class QueryPage:
         heads = [h[0] for h in marginals(session.posterior[None, :], self.space.value_indices, self.space.head_sizes)]
         chart = self.drawings.figure(lambda: marginal_svg(heads, self.space, session.model_marginals))
         beta = "noise-free" if session.assumed_beta is None else f"β = {session.assumed_beta:g}"
-        chooser = "random" if session.strategy == "random" else f"{session.strategy.replace('_', ' ')} on the exact posterior ({beta})"
+        chooser = "random" if session.strategy == "random" else (
+            f"{session.strategy.removeprefix(LEARNED_PREFIX).replace('_', ' ')} on the learned posterior "
+            f"({LEARNED_MODEL.format(beta_label(session.assumed_beta))})" if session.strategy.startswith(LEARNED_PREFIX)
+            else f"{session.strategy.replace('_', ' ')} on the exact posterior ({beta})")
         pair = "" if session.done else "<br>A: trajectory {} · B: trajectory {} · left: {}".format(*session.current_pair(),
                                                                                                   session.current_sides()[0])
         history = "".join(f"<tr><td>{a['query']}</td><td>{a['pair'][0]}/{a['pair'][1]}</td><td>{a['answer']}</td>"
@@ -338,13 +343,25 @@ def session_widgets(session: QuerySession, pool, space, experimenter: bool = Fal
     return QueryPage(session, pool, space, experimenter, consent).widget
 
 
-def write_participant_notebook(source: Path, target: Path) -> Path:
+def write_participant_notebook(source: Path, target: Path, strategy: str | None = None, assumed_beta: str | None = None) -> Path:
     """The notebook Voilà serves: ``source`` without its cells tagged ``reader`` (notebook 09's
     note to the reader, which participants must not see; Voilà itself cannot leave a
-    markdown cell out), written atomically."""
+    markdown cell out), written atomically; ``strategy`` and ``assumed_beta`` replace the
+    parameters cell's defaults (the experimenter's choice, never the URL's)."""
     from ..core.artifacts import atomic_write_text
+    from ..data.users import parse_beta
+    from ..evaluation.active import SESSION_STRATEGIES
 
     notebook = json.loads(Path(source).read_text())
     notebook["cells"] = [c for c in notebook["cells"] if "reader" not in c.get("metadata", {}).get("tags", [])]
+    if strategy is not None and strategy not in SESSION_STRATEGIES:
+        raise ConfigError(f"sessions page: --strategy {strategy!r}; use one of {', '.join(SESSION_STRATEGIES)}")
+    if assumed_beta is not None:
+        parse_beta(assumed_beta)  # a β the page cannot read fails here, not in a participant's page
+    overrides = {name: value for name, value in (("strategy", strategy), ("assumed_beta", assumed_beta)) if value is not None}
+    cell = next(c for c in notebook["cells"] if "parameters" in c.get("metadata", {}).get("tags", []))
+    lines = "".join(cell["source"]).splitlines(keepends=True)
+    cell["source"] = [next((f'{name}: str = "{value}"\n' for name, value in overrides.items() if line.startswith(f"{name}:")), line)
+                      for line in lines]
     atomic_write_text(Path(target), json.dumps(notebook, indent=1, ensure_ascii=False) + "\n")
     return Path(target)

@@ -24,7 +24,7 @@ import numpy as np
 from ..core.errors import ArtifactError, PrefstudyError
 from ..data.posterior import entropy, sequence_log_posterior, session_map
 from ..data.users import ChoiceModel
-from ..evaluation.active import STRATEGIES, QueryPool, first_best, scores
+from ..evaluation.active import LEARNED_PREFIX, SESSION_STRATEGIES, QueryPool, first_best, scores
 from .files import (
     ANSWER_CODES,
     Session,
@@ -69,6 +69,9 @@ class QuerySession:
         choice: the choice model whose likelihood the posterior uses, at ``assumed_beta``.
         predict: optionally ``f(queries (1, l, 2), choices (1, l)) -> (name, marginals, preference id)``,
             a learned model's prediction shown beside the exact posterior (:func:`model_predictor`).
+        learned: ``f(assumed beta) -> (Q, |P|, 3)``, the learned posterior's answer probabilities
+            of every candidate (:func:`learned_selection`): needed by a ``learned_`` strategy,
+            which chooses the next query on the learned posterior; called only for one.
         resume: a saved session to continue, or None for a new one.
         mode: ``participant`` or ``experimenter``, recorded in a new session.
         consent_sha256: SHA-256 of the consent text shown, recorded in a new session.
@@ -76,14 +79,18 @@ class QuerySession:
 
     def __init__(self, config, candidates: QueryPool, choice: ChoiceModel, assumed_beta: float | None, strategy: str,
                  episode: int, queries: int, folder: Path, rng: np.random.Generator, predict=None,
-                 resume: Session | None = None, mode: str = "participant", consent_sha256: str | None = None) -> None:
+                 resume: Session | None = None, mode: str = "participant", consent_sha256: str | None = None,
+                 learned: Callable[[float | None], np.ndarray] | None = None) -> None:
         from .. import __version__
 
         self.folder, self.rng, self.predict = Path(folder), rng, predict
         where = session_path(self.folder, resume.session_id) if resume is not None else None
         strategy = strategy if resume is None else resume.strategy  # a resumed session keeps its own settings
-        if strategy not in STRATEGIES:
-            raise PrefstudyError(f"{where or 'notebook 09'}: key 'strategy': {strategy!r}; use one of {', '.join(STRATEGIES)}")
+        if strategy not in SESSION_STRATEGIES:
+            raise PrefstudyError(f"{where or 'notebook 09'}: key 'strategy': {strategy!r}; use one of {', '.join(SESSION_STRATEGIES)}")
+        if strategy.startswith(LEARNED_PREFIX) and learned is None:
+            raise PrefstudyError(f"{where or 'notebook 09'}: key 'strategy': {strategy!r} needs the learned posterior, "
+                                 "and this study has none (notebook 07's learned_likelihood.npz)")
         self.strategy = strategy
         self.assumed_beta = assumed_beta if resume is None else resume.assumed_beta
         episode = episode if resume is None else resume.episode
@@ -96,7 +103,9 @@ class QuerySession:
                                  f"{len(self.pair_ids)} test pairs, fewer than {total} queries")
         self.pairs = candidates.pairs[self.pair_ids]
         self.likelihood = candidates.likelihood(choice, self.assumed_beta)[self.pair_ids]  # (C, |P|, 3)
-        self.outcome_entropy = entropy(self.likelihood)  # (C, |P|), for information gain
+        # what chooses the next query: the exact posterior's likelihood, or the learned one's
+        self.selection = learned(self.assumed_beta)[self.pair_ids] if strategy.startswith(LEARNED_PREFIX) else self.likelihood
+        self.selection_entropy = entropy(self.selection)  # (C, |P|), for information gain
         self.session = resume or Session(new_session_id(rng), config.name, study_sha256(config), __version__,
                                          assumed_beta, strategy, int(episode), queries, now(), mode=mode,
                                          page_version=page_version(), consent_sha256=consent_sha256)
@@ -172,7 +181,10 @@ class QuerySession:
         if self.strategy == "random":
             score = self.rng.random(len(self.pairs))
         else:
-            score = scores(self.strategy, self.posterior[None, :], self.likelihood, self.outcome_entropy)[0]
+            log_post = sequence_log_posterior(self.selection[self.asked], self.choices())
+            post = np.exp(log_post - log_post.max())
+            score = scores(self.strategy.removeprefix(LEARNED_PREFIX), (post / post.sum())[None, :], self.selection,
+                           self.selection_entropy)[0]
         return int(first_best(np.where(available, score, -np.inf)))
 
     def answer(self, query: int, answer: str) -> bool:
@@ -322,7 +334,7 @@ def _serve_predictions(parent: int) -> None:
     with ``(ok, result or error)`` until the parent closes the pipe or dies."""
     import sys
 
-    from ..chain.lifetime import die_with_parent
+    from ..core.lifetime import die_with_parent
 
     die_with_parent(parent)
     source, sink = sys.stdin.buffer, sys.stdout.buffer
@@ -363,6 +375,18 @@ def _load_model(config, space, pool, models_folder: Path, name: str) -> Callable
         return name, marginals, int(space.index_of(np.array([[m.argmax() for m in marginals]]))[0])
 
     return predict
+
+
+def learned_selection(config, candidates: QueryPool) -> Callable[[float | None], np.ndarray]:
+    """The learned posterior's answer probabilities for a ``learned_`` strategy, read (with numpy
+    only) from stage 07's :data:`~prefstudy.evaluation.active.LEARNED_LIKELIHOOD` at the
+    session's assumed beta."""
+    from ..core.artifacts import stage_dir
+    from ..data.users import beta_label
+    from ..evaluation.active import LEARNED_LIKELIHOOD, load_learned_likelihood
+
+    path = stage_dir(config.name, "07_active_queries") / LEARNED_LIKELIHOOD
+    return lambda beta: load_learned_likelihood(path, candidates, beta_label(beta))
 
 
 def model_predictor(config, space, pool, models_folder: Path, name: str) -> ModelProcess | None:

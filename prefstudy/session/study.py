@@ -208,7 +208,7 @@ def evaluate_sessions(config, folder: Path, draws: int = 1000, include_experimen
     scored alone. Refused sessions are printed, one line each."""
     from ..data.dataset import DatasetSplit
     from ..data.targets import answer_codes
-    from ..evaluation.scoring import TestContext, evaluate
+    from ..measures.scoring import TestContext, evaluate
     from ..planning.preferences import preference_space
 
     space = preference_space(config)

@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..core.artifacts import atomic_save_npz, load_npz
+from ..core.artifacts import load_npz
 from ..core.config import StudyConfig
 from ..data.baselines import perfectly_rational, uniform_chance
-from ..data.dataset import SPLITS, DatasetSplit, load_choice_model, load_split
+from ..data.dataset import DatasetSplit, load_choice_model, load_split
 from ..data.posterior import exact_posterior, map_preference
-from ..data.targets import answer_codes, consistent_mask, group_ids, pmf_targets
+from ..data.targets import answer_codes, consistent_mask
 from ..data.users import ChoiceModel, beta_label
 from ..planning.preferences import PreferenceSpace
 from .metrics import accepted, bootstrap_interval, correct, head_accuracy
@@ -124,27 +124,3 @@ def baseline_rows(context: TestContext, seed: int, draws: int = 1000) -> pd.Data
             rows += evaluate(context, bayes_optimal(context, beta_eval, beta_assumed, rng), beta_eval, name, seed, draws)
         rows += evaluate(context, train_prior_ceiling(context, beta_eval, rng), beta_eval, "train-prior ceiling", seed, draws)
     return pd.DataFrame(rows)
-
-
-def build_pmf_targets(dataset_folder: Path, out_folder: Path, space: PreferenceSpace, config: StudyConfig) -> dict[str, dict]:
-    """PMF targets of every split and noise level: ``pmf_<level>_<split>.npz`` with one array
-    per head (``head0`` ...) and the group size of each example. Returns group-size stats."""
-    stats: dict[str, dict] = {}
-    for name in SPLITS:
-        split = load_split(dataset_folder, name)
-        queries = split.example_queries()
-        values = space.value_indices[np.asarray(split.example_preference)]
-        for beta in (None, *config.users.betas):
-            group, size = group_ids(queries, split.choices(beta))
-            heads = pmf_targets(group, values, space.head_sizes)
-            example_size = size[group].astype(np.int32)
-            atomic_save_npz(out_folder / f"pmf_{beta_label(beta)}_{name}.npz", group_size=example_size,
-                            **{f"head{n}": h for n, h in enumerate(heads)})
-            stats[f"{beta_label(beta)}/{name}"] = {"groups": int(len(size)), "singleton_fraction": float((example_size == 1).mean()),
-                                                    "mean_group_size": float(example_size.mean())}
-    return stats
-
-
-def load_pmf(folder: Path, beta: float | None, split: str, n_heads: int) -> tuple[list[np.ndarray], np.ndarray]:
-    arrays = load_npz(Path(folder) / f"pmf_{beta_label(beta)}_{split}.npz")
-    return [arrays[f"head{n}"] for n in range(n_heads)], arrays["group_size"]

@@ -1,0 +1,85 @@
+"""The package's layers point only down: each subpackage imports only itself and the layers below
+it, function-local imports included; the roof (chain) is imported by nothing."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parent.parent / "prefstudy"
+# Bottom to top. core: config, artifacts, errors (the ground floor); chain: runner, sweep, CLI (the roof).
+LAYERS = ("core", "planning", "data", "measures", "learning", "evaluation", "session", "chain")
+
+
+def imported_subpackages(source: str, module: tuple[str, ...]) -> list[tuple[str, int]]:
+    """The subpackages of prefstudy that a module imports, with the line: relative imports
+    resolved against ``module`` (its path inside the package, e.g. ``("session", "query")``),
+    absolute ones (``import prefstudy.x``, ``from prefstudy.x import y``); ``from .. import x``
+    names subpackage ``x``. The package root's ``__version__`` is not a subpackage."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = list(module[:-1])[: len(module) - node.level]
+                if len(module) - node.level < 0:
+                    found.append(("<above the package>", node.lineno))
+                    continue
+                parts = base + (node.module.split(".") if node.module else [])
+            else:
+                parts = (node.module or "").split(".")
+                if parts[0] != "prefstudy":
+                    continue
+                parts = parts[1:]
+            names = [parts[0]] if parts else [a.name for a in node.names if a.name != "__version__"]
+            found += [(name, node.lineno) for name in names]
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                parts = alias.name.split(".")
+                if parts[0] == "prefstudy":
+                    found.append((parts[1] if len(parts) > 1 else "<the package>", node.lineno))
+    return found
+
+
+def violations() -> list[str]:
+    out = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        module = path.relative_to(PACKAGE).with_suffix("").parts
+        if len(module) == 1:  # __init__ and __main__ at the root: the entry point, above every layer
+            continue
+        layer = module[0]
+        assert layer in LAYERS, f"{path}: subpackage {layer!r} has no place in LAYERS"
+        for target, line in imported_subpackages(path.read_text(), module):
+            if target not in LAYERS or LAYERS.index(target) > LAYERS.index(layer):
+                out.append(f"{path.relative_to(PACKAGE.parent)}:{line}: {layer} imports {target}")
+    return out
+
+
+def test_every_import_points_down():
+    assert violations() == []
+
+
+def test_the_roof_is_imported_only_by_the_entry_point():
+    main = (PACKAGE / "__main__.py").read_text()
+    assert [t for t, _ in imported_subpackages(main, ("__main__",))] == ["chain"]
+    for path in PACKAGE.rglob("*.py"):
+        module = path.relative_to(PACKAGE).with_suffix("").parts
+        if module[0] != "chain" and len(module) > 1:
+            assert "chain" not in [t for t, _ in imported_subpackages(path.read_text(), module)], path
+
+
+@pytest.mark.parametrize("source, target", [
+    ("def f():\n    from ..chain.runner import run_chain\n", "chain"),  # function-local
+    ("from .. import chain\n", "chain"),
+    ("import prefstudy.chain.runner\n", "chain"),
+    ("from prefstudy.evaluation.table import number\n", "evaluation"),
+    ("import os, prefstudy.session as s\n", "session"),
+])
+def test_each_way_up_is_seen(source, target):
+    assert [t for t, _ in imported_subpackages(source, ("learning", "train"))] == [target]
+
+
+def test_imports_within_a_layer_and_the_version_are_allowed():
+    source = "from .model import PreferenceNet\nfrom .. import __version__\nfrom ..core.errors import ConfigError\nimport os\n"
+    assert [t for t, _ in imported_subpackages(source, ("learning", "train"))] == ["learning", "core"]
