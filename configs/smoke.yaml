@@ -19,3 +19,5 @@ training:
   # the paper's 11, and one model of each of our architectures
   models: [single_none, single_10, single_1, single_0.5, distribution_none, distribution_10, distribution_1, distribution_0.5,
            noisy_distribution_10, noisy_distribution_1, noisy_distribution_0.5, compositional_single_1, set_distribution_none]
+active:
+  sessions_per_beta: 2000

@@ -62,9 +62,9 @@ STAGES: tuple[StageSpec, ...] = (
     StageSpec("05", "train_model", ("seed", "users", "training"), ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines"), variants=True),
     StageSpec("06", "results_table", ("seed",), ("04_targets_and_baselines", "05_train_model"), external=("sessions",),
               companions=("ablation_config", "leaky_config", "robustness_config", "seed_configs")),
-    StageSpec("07", "active_queries", ("seed", "users"), ("02_trajectory_pool", "03_simulated_users", "05_train_model"),
+    StageSpec("07", "active_queries", ("seed", "users", "active"), ("02_trajectory_pool", "03_simulated_users", "05_train_model"),
               companions=("robustness_config",)),
-    StageSpec("08", "closed_loop", ("seed", "users", "planner"),
+    StageSpec("08", "closed_loop", ("seed", "users", "planner", "closed_loop"),
               ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines", "05_train_model")),
 )
 STAGE_BY_ID = {s.id: s for s in STAGES}

@@ -187,6 +187,32 @@ class TrainingConfig:
 
 
 @dataclass(frozen=True)
+class ActiveConfig:
+    """Notebook 07's active-query study (:mod:`prefstudy.evaluation.active`).
+
+    ``sessions_per_beta``: simulated sessions at each users' β (every test preference equally
+    often, each in a random episode); more narrows the bands over sessions. ``queries``: queries
+    per session (the paper's L = 10).
+    """
+
+    sessions_per_beta: int = field(default=10_000, metadata=_range(1, 10_000_000))
+    queries: int = field(default=10, metadata=_range(1, 30))
+
+
+@dataclass(frozen=True)
+class ClosedLoopConfig:
+    """Notebook 08's closed loop (:mod:`prefstudy.evaluation.closed_loop`).
+
+    ``resolution``: K; a posterior is rounded to multiples of 1/K before its expected-cost plan
+    is compiled (integer costs for the planner). ``symk_sample``: expected-cost problems per
+    (predictor, β_eval) that SymK also solves, to check the pool's argmin against it.
+    """
+
+    resolution: int = field(default=100, metadata=_range(1, 100_000))
+    symk_sample: int = field(default=3, metadata=_range(0, 1000))
+
+
+@dataclass(frozen=True)
 class StudyConfig:
     """A whole study. ``name`` is the config file's stem; artifacts go to ``data/<name>/``."""
 
@@ -198,6 +224,8 @@ class StudyConfig:
     users: UsersConfig = field(default_factory=UsersConfig)
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     training: TrainingConfig = field(default_factory=TrainingConfig)
+    active: ActiveConfig = field(default_factory=ActiveConfig)
+    closed_loop: ClosedLoopConfig = field(default_factory=ClosedLoopConfig)
 
     @property
     def training_seed(self) -> int:

@@ -146,30 +146,37 @@ def kitchen_fact(atom: Atom) -> Fact:
     return (PREDICATE_NAMES.get(name, name), *(pddl_name(a) for a in args))
 
 
-def holds(files: HabitatFiles, expression: object, state: State, binding: dict[str, str]) -> bool:
-    """Habitat's precondition ``expression`` on the kitchen's ``state`` (arguments bound by ``binding``)."""
+Condition = Callable[[State, dict[str, str]], bool]
+
+
+def compile_condition(files: HabitatFiles, expression: object) -> Condition:
+    """Habitat's precondition ``expression`` as a test on the kitchen's facts: ``f(state,
+    binding)`` with ``binding`` mapping the action's parameter names to kitchen entity names.
+    Atoms are parsed, and quantifiers grounded, once."""
     if expression is None:
-        return True
+        return lambda state, binding: True
     if isinstance(expression, str):
         name, args = parse_atom(expression)
-        return kitchen_fact((name, tuple(binding.get(a, a) for a in args))) in state
+        predicate, fixed = PREDICATE_NAMES.get(name, name), {a: pddl_name(a) for a in args}
+        return lambda state, binding: (predicate, *(binding.get(a) or fixed[a] for a in args)) in state
     assert isinstance(expression, dict)
     if "quantifier" in expression:
-        inputs = [(i["name"], i["expr_type"]) for i in expression["inputs"]]
-        inner = {k: v for k, v in expression.items() if k not in ("quantifier", "inputs")}
-        results = (holds(files, inner, state, binding | dict(zip([n for n, _ in inputs], g))) for g in
-                   groundings(files, tuple(inputs)))
-        return all(results) if expression["quantifier"] == "FORALL" else any(results)
-    parts = [holds(files, e, state, binding) for e in expression["sub_exprs"]]
+        inputs = tuple((i["name"], i["expr_type"]) for i in expression["inputs"])
+        names = [n for n, _ in inputs]
+        grounds = [dict(zip(names, map(pddl_name, g))) for g in groundings(files, inputs)]
+        inner = compile_condition(files, {k: v for k, v in expression.items() if k not in ("quantifier", "inputs")})
+        combine = all if expression["quantifier"] == "FORALL" else any
+        return lambda state, binding: combine(inner(state, binding | g) for g in grounds)
+    parts = [compile_condition(files, e) for e in expression["sub_exprs"]]
     kind = expression["expr_type"]
     if kind == "AND":
-        return all(parts)
+        return lambda state, binding: all(p(state, binding) for p in parts)
     if kind == "OR":
-        return any(parts)
+        return lambda state, binding: any(p(state, binding) for p in parts)
     if kind == "NAND":
-        return not all(parts)
+        return lambda state, binding: not all(p(state, binding) for p in parts)
     if kind == "NOT":
-        return not parts[0]
+        return lambda state, binding: not parts[0](state, binding)
     raise PrefstudyError(f"Habitat file: unknown expr_type {kind!r}")
 
 
@@ -333,12 +340,18 @@ def compare_actions(files: HabitatFiles, states: list[State], actions: tuple[str
     explained: Counter[str] = Counter()
     unexplained, missing, deletions = [], [], []
     chosen = [a for a in files.actions.values() if actions is None or a.name in actions]
-    grounded = [(a, g) for a in chosen for g in groundings(files, a.parameters)]
-    for state in states:
-        for action, args in grounded:
-            binding = dict(zip([n for n, _ in action.parameters], args))
-            habitat = holds(files, action.precondition, state, binding)
+    grounded = []
+    for action in chosen:
+        condition = compile_condition(files, action.precondition)
+        for args in groundings(files, action.parameters):
             kitchen_args = tuple(pddl_name(a) for a in args)
+            binding = dict(zip([n for n, _ in action.parameters], kitchen_args))
+            added = [kitchen_fact((n, tuple(dict(zip([p for p, _ in action.parameters], args)).get(a, a) for a in a_args)))
+                     for n, a_args in action.postcondition]
+            grounded.append((action, kitchen_args, binding, condition, added))
+    for state in states:
+        for action, kitchen_args, binding, condition, added in grounded:
+            habitat = condition(state, binding)
             after = _kitchen_step(state, action.name, kitchen_args)
             tried += 1
             if habitat == (after is not None):
@@ -350,7 +363,6 @@ def compare_actions(files: HabitatFiles, states: list[State], actions: tuple[str
                     unexplained.append((action.name, kitchen_args, habitat))
             if after is None:
                 continue
-            added = [kitchen_fact((n, tuple(binding.get(a, a) for a in a_args))) for n, a_args in action.postcondition]
             if habitat:
                 missing += [(action.name, kitchen_args, f) for f in added if f not in after]
             deletions += [(action.name, kitchen_args, f) for f in sorted(state - after)
