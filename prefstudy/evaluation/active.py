@@ -445,6 +445,8 @@ def learned_curves(config, runs: dict, pool: QueryPool, trajectories: tuple, spa
             if posterior != "exact" or strategy not in strategies or beta != assumed:
                 continue
             total = sessions.asked.shape[1]
+            if spec.architecture == "concat" and total != config.dataset.queries:
+                continue  # the paper's architecture reads exactly the dataset's L queries
             steps = range(1, total + 1) if spec.architecture != "concat" else (total,)
             queries, choices = model_inputs(pool, sessions, total, np.random.default_rng(np.random.SeedSequence([seed, 7, 5])))
             for step in steps:
@@ -517,37 +519,60 @@ def learned_posterior_findings(curves, matched, robust=None, robust_matched=None
 
     Args:
         curves: :func:`study_curves` with a learned posterior; matched: its :func:`queries_to_match_random`.
-        robust, robust_matched: the same on users of a choice model neither posterior assumes.
+        robust, robust_matched: the same on users of another choice model (the robustness study's).
     """
     from .table import BETA_MD
 
-    last = int(curves.queries.max())
-    tpr = curves[(curves.metric == "TPR") & (curves.queries == last)].set_index(["posterior", "strategy", "beta", "assumed"]).estimate
-    if not any(k[0] == "learned" for k in tpr.index):
+    if curves.empty or not (curves.posterior == "learned").any():
         return "- **The learned posterior:** no compositional model is trained in this run, so it chose no query."
-    lines = []
-    for row in matched[(matched.posterior == "learned") & (matched["β (users)"] == matched["β (assumed)"])].itertuples(index=False):
-        beta = row[1]
+    last = int(curves.queries.max())
+
+    def final(frame):
+        part = frame[(frame.metric == "TPR") & (frame.queries == last)]
+        return part.set_index(["posterior", "strategy", "beta", "assumed"]).estimate
+
+    def needed(table, posterior, beta, strategy="information_gain"):
+        row = table[(table.posterior == posterior) & (table["β (users)"] == beta) & (table["β (assumed)"] == beta)]
+        if row.empty or strategy not in row.columns:
+            return None
+        value = str(row[strategy].iloc[0])
+        return f"after {value} queries" if value.isdigit() else f"not within {last} queries"
+
+    tpr, lines = final(curves), []
+    for beta in [b for b in ("none", "10", "1", "0.5") if ("learned", "random", b, b) in tpr.index]:
         learned = {s: float(tpr[("learned", s, beta, beta)]) for s in LEARNED_STRATEGIES if ("learned", s, beta, beta) in tpr.index}
-        exact = {s: float(tpr[("exact", s, beta, beta)]) for s in LEARNED_STRATEGIES if ("exact", s, beta, beta) in tpr.index}
-        needed = matched.loc[(matched.posterior == "learned") & (matched["β (users)"] == beta), "information_gain"].iloc[0]
-        lines.append(f"- **Users at β = {BETA_MD[beta]}, learned posterior:** information gain reaches random's {last}-query TPR "
-                     f"({learned['random']:.3f}) after {needed} queries, and {learned['information_gain']:.3f} after {last} "
-                     f"(exact posterior: {exact.get('information_gain', float('nan')):.3f}; disagreement {learned.get('disagreement', float('nan')):.3f}).")
-    if robust is not None and robust_matched is not None:
-        both = robust[(robust.metric == "TPR") & (robust.queries == last)].set_index(["posterior", "strategy", "beta", "assumed"]).estimate
-        parts = []
-        for (posterior, strategy, beta, assumed), value in both.items():
-            if strategy != "information_gain" or beta != assumed or (posterior, strategy, beta, assumed) not in tpr.index:
+        if "information_gain" not in learned:
+            continue
+        text = (f"- **Users at β = {BETA_MD[beta]}, learned posterior:** information gain reaches random's {last}-query "
+                f"TPR ({learned['random']:.3f}) {needed(matched, 'learned', beta)}, and {learned['information_gain']:.3f} "
+                f"after {last}")
+        if ("exact", "information_gain", beta, beta) in tpr.index:
+            text += f" (on the exact posterior: {float(tpr[('exact', 'information_gain', beta, beta)]):.3f})"
+        if "disagreement" in learned:
+            text += f"; disagreement {learned['disagreement']:.3f}"
+        lines.append(text + ".")
+    if robust is not None and not robust.empty:
+        other = final(robust)
+        for beta in [b for b in ("none", "10", "1", "0.5") if ("exact", "information_gain", b, b) in other.index]:
+            parts = {}
+            for posterior in ("exact", "learned"):
+                key = (posterior, "information_gain", beta, beta)
+                if key in tpr.index and key in other.index:
+                    parts[posterior] = (float(tpr[key]), float(other[key]))
+            if not parts:
                 continue
-            own = float(tpr[(posterior, strategy, beta, assumed)])
-            parts.append((posterior, beta, own, float(value)))
-        if parts:
-            drops = {p: [own - other for q, _, own, other in parts if q == p] for p in ("exact", "learned")}
-            text = "; ".join(f"{p} at β = {BETA_MD[b]}: {own:.3f} → {other:.3f}" for p, b, own, other in parts)
-            worse = max((p for p in drops if drops[p]), key=lambda p: float(np.mean(drops[p])))
-            lines.append(f"- **On users neither posterior assumes** (two-option Boltzmann; information gain, TPR after {last}, "
-                         f"three-outcome users → Boltzmann users): {text}. The {worse} posterior degrades more "
-                         f"(by {float(np.mean(drops[worse])):.3f} on average against "
-                         f"{float(np.mean(drops['learned' if worse == 'exact' else 'exact'] or [0.0])):.3f}).")
+            words = {"exact": "the exact posterior (the three-outcome model, now misspecified)",
+                     "learned": "the learned posterior (the robustness study's compositional model, trained on Boltzmann users)"}
+            text = "; ".join(f"{words[p]} {own:.3f} → {boltz:.3f}" + (f", reaching random's TPR {needed(robust_matched, p, beta)}"
+                                                                       if robust_matched is not None and needed(robust_matched, p, beta) else "")
+                             for p, (own, boltz) in parts.items())
+            verdict = ""
+            if len(parts) == 2:
+                drops = {p: own - boltz for p, (own, boltz) in parts.items()}
+                worse = max(drops, key=drops.get)
+                gap = drops[worse] - min(drops.values())
+                verdict = (f" The {worse} posterior loses more ({drops[worse]:+.3f} against {min(drops.values()):+.3f} TPR)."
+                           if gap > 0.01 else " Both change alike (within 0.01).")
+            lines.append(f"- **Two-option Boltzmann users at β = {BETA_MD[beta]}** (information gain, TPR after {last}, "
+                         f"three-outcome users → Boltzmann users): {text}.{verdict}")
     return "\n".join(lines)

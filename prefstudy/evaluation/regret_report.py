@@ -73,8 +73,13 @@ def _against_ignoring(rows: pd.DataFrame, predictors: list[str]) -> str:
     sentences, little = [], []
     for p in predictors:
         cells = {b: part.loc[(p, b)] for b in betas if (p, b) in part.index}
+        if not cells:
+            continue
         removed = [1 - c.estimate / ignoring[b] for b, c in cells.items()]
-        sentence = f"{p} removes " + (f"{min(removed):.0%}–{max(removed):.0%}" if min(removed) >= 0 else f"up to {max(removed):.0%}") + " of it"
+        if max(removed) <= 0:
+            sentence = f"{p} removes none of it"
+        else:
+            sentence = f"{p} removes " + (f"{min(removed):.0%}–{max(removed):.0%}" if min(removed) >= 0 else f"up to {max(removed):.0%}") + " of it"
         level = [BETA_MD[b] for b, c in cells.items() if c.low <= ignoring[b] <= c.high]
         worse = [BETA_MD[b] for b, c in cells.items() if c.low > ignoring[b]]
         if level:

@@ -102,9 +102,17 @@ def studies_versus_paper(studies: list[Table1Study], paper: pd.DataFrame | None 
 
 def study_claims(study: Table1Study) -> pd.DataFrame:
     """The paper's 63 claims read on each seed of the study, and across its seeds
-    (:func:`~prefstudy.evaluation.seeds.claims_across_seeds`); a claim whose cells a seed lacks
-    is ``not evaluated`` there."""
-    return claims_across_seeds(study.cells_by_seed, paper_claims())
+    (:func:`~prefstudy.evaluation.seeds.claims_across_seeds`): a claim whose cells a seed lacks
+    is ``not evaluated`` there, and across the seeds only the seeds that have both cells count."""
+    claims = claims_across_seeds(study.cells_by_seed, paper_claims())
+    seeds = [c for c in claims.columns if c.startswith("seed ")]
+
+    def across(row) -> str:  # the seeds that trained both cells decide; none: not evaluated
+        verdicts = {v for v in row[seeds] if v != "not evaluated"}
+        return "not evaluated" if not verdicts else verdicts.pop() if len(verdicts) == 1 else "inconclusive"
+
+    claims["across seeds"] = claims.apply(across, axis=1)
+    return claims
 
 
 def studies_table(studies: list[Table1Study]) -> pd.DataFrame:

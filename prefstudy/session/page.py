@@ -357,9 +357,11 @@ def write_participant_notebook(source: Path, target: Path, strategy: str | None 
     if strategy is not None and strategy not in SESSION_STRATEGIES:
         raise ConfigError(f"sessions page: --strategy {strategy!r}; use one of {', '.join(SESSION_STRATEGIES)}")
     if assumed_beta is not None:
-        parse_beta(assumed_beta)  # a β the page cannot read fails here, not in a participant's page
+        assumed_beta = beta_label(parse_beta(assumed_beta))  # "1.0" is "1"; a β the page cannot read fails here
     overrides = {name: value for name, value in (("strategy", strategy), ("assumed_beta", assumed_beta)) if value is not None}
-    cell = next(c for c in notebook["cells"] if "parameters" in c.get("metadata", {}).get("tags", []))
+    cell = next((c for c in notebook["cells"] if "parameters" in c.get("metadata", {}).get("tags", [])), None)
+    if cell is None:
+        raise ConfigError(f"{source}: no cell tagged 'parameters'; the page's settings live there")
     lines = "".join(cell["source"]).splitlines(keepends=True)
     cell["source"] = [next((f'{name}: str = "{value}"\n' for name, value in overrides.items() if line.startswith(f"{name}:")), line)
                       for line in lines]
