@@ -33,9 +33,15 @@ def states(files) -> list:
     return hf.reachable_states(files)
 
 
-def test_the_files_come_from_the_pinned_wheel(files):
-    assert files.source == hf.habitat_folder()
+def test_the_files_come_from_the_pinned_wheel(files, monkeypatch):
+    import importlib.metadata
+
+    assert importlib.metadata.version("habitat-lab") == hf.HABITAT_VERSION
     assert f"habitat-lab=={hf.HABITAT_VERSION}" in open("environment-nodeps.lock").read()
+    assert (files.source / hf.DOMAIN_FILE).is_file() and (files.source / hf.PROBLEM_FILE).is_file()
+    monkeypatch.setattr(hf, "HABITAT_VERSION", "0.0.1")  # another wheel than the one pinned: refused, in one line
+    with pytest.raises(hf.HabitatFilesMissing, match=r"is installed; the kitchen is checked against 0.0.1's files"):
+        hf.habitat_folder()
     assert set(files.actions) >= {"nav", "nav_to_receptacle", "pick", "place", "open_cab", "close_cab",
                                   "open_fridge", "close_fridge"}
 

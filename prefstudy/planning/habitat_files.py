@@ -101,6 +101,9 @@ def habitat_folder() -> Path:
         raise HabitatFilesMissing(
             f"habitat-lab is not installed: run `make env` (it installs habitat-lab=={HABITAT_VERSION} --no-deps)"
         ) from None
+    if distribution.version != HABITAT_VERSION:
+        raise HabitatFilesMissing(f"habitat-lab {distribution.version} is installed; the kitchen is checked against "
+                                  f"{HABITAT_VERSION}'s files: run `make env` (environment-nodeps.lock pins it)")
     return Path(str(distribution.locate_file("")))
 
 
