@@ -67,7 +67,7 @@ publish: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy report --publish
 	# the README's screenshots: Table I in JupyterLab, and the participants' page on the smoke run
 	PREFSTUDY_SCREENSHOTS=runs/publish-screenshots MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider \
-		"tests/test_browser.py::test_every_committed_notebook_reads_whole[06_results_table-1600x1000]" \
+		"tests/test_browser.py::test_every_committed_notebook_reads_whole[06_results_table]" \
 		tests/test_query_session.py::test_a_participant_answers_ten_queries
 	cp runs/publish-screenshots/{notebook06_table1,query_session,query_session_final}.png figures/default/
 
@@ -93,6 +93,7 @@ unit: $(STAMP)
 
 # nbval re-executes the committed notebooks: their figures go to runs/, never over the committed ones.
 nbval: $(STAMP)
+	@test -d data/planner_cache || { mkdir -p data && cp -r tests/fixtures/planner_cache data/planner_cache; }  # SymK's results for these problems (verified when read)
 	PREFSTUDY_FIGURES=$(CURDIR)/runs/nbval-figures MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-cell-timeout=1800 \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks
 

@@ -62,20 +62,21 @@ def run_chain(tmp, *extra, config="configs/smoke.yaml", cwd=None, command="run",
     )
 
 
-# SymK's results for the smoke chain's problems, as the planner cache holds them (each entry signed
-# with its problem's and the planner's hash, verified when read; a miss is planned as usual):
-# stage 02's cold planning is tested in tests/test_planning.py, not again in every chain run.
-# tests/test_chain.py fails when the smoke chain plans anything the fixture lacks; refresh with
-#   rm -r tests/fixtures/planner_cache_smoke && cp -r <a smoke run's data>/planner_cache tests/fixtures/planner_cache_smoke
-SMOKE_PLANNER_CACHE = ROOT / "tests/fixtures/planner_cache_smoke"
+# SymK's results for the smoke and default runs' problems, as the planner cache holds them (each
+# entry signed with its problem's and the planner's hash, verified when read; a miss is planned as
+# usual): stage 02's cold planning is tested in tests/test_planning.py, not again in every chain run
+# (make nbval seeds data/planner_cache with it too). tests/test_chain.py fails when the smoke chain
+# plans anything the fixture lacks; refresh with
+#   cp <a run's data>/planner_cache/* tests/fixtures/planner_cache/
+PLANNER_CACHE = ROOT / "tests/fixtures/planner_cache"
 
 
 @pytest.fixture(scope="session")
 def smoke_chain(tmp_path_factory):
     """The whole smoke chain, run once per test session (treat it as read-only), on the committed
-    planner cache of its problems (:data:`SMOKE_PLANNER_CACHE`)."""
+    planner cache of its problems (:data:`PLANNER_CACHE`)."""
     tmp = tmp_path_factory.mktemp("chain")
-    shutil.copytree(SMOKE_PLANNER_CACHE, tmp / "data/planner_cache")
+    shutil.copytree(PLANNER_CACHE, tmp / "data/planner_cache")
     first = run_chain(tmp)
     assert first.returncode == 0, first.stderr[-3000:]
     return tmp, first

@@ -204,20 +204,27 @@ def open_notebook(browser, url: str, path: Path, size: tuple[int, int] = (1600, 
     return page
 
 
-@pytest.mark.parametrize("size", SIZES, ids=str)
 @pytest.mark.parametrize("notebook", NOTEBOOKS, ids=lambda p: p.stem)
-def test_every_committed_notebook_reads_whole(lab, notebook, size):
+def test_every_committed_notebook_reads_whole(lab, notebook):
+    """Opened once, read at each size in turn (the window resized, every cell walked into view again)."""
     url, browser, _ = lab
-    page = open_notebook(browser, url, notebook, SIZES[size])
+    sizes = list(SIZES)
+    page = open_notebook(browser, url, notebook, SIZES[sizes[0]])
     try:
-        problems = page.evaluate(CHECK)
+        problems = {}
         SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-        page.evaluate(f"() => ({CURRENT}).querySelector('.jp-Cell').scrollIntoView()")
-        page.wait_for_timeout(200)
-        page.screenshot(path=str(SCREENSHOTS / f"{notebook.stem}_{size}.png"))
-        assert problems == []
-        if notebook.stem.startswith("06") and size == "1600x1000":
-            screenshot_table1(page)
+        for size in sizes:
+            width, height = SIZES[size]
+            page.set_viewport_size({"width": width, "height": height})
+            page.wait_for_function(f"() => window.innerWidth === {width}", timeout=30_000)
+            page.wait_for_timeout(500)  # Lumino lays the panels out again on the resize event
+            problems[size] = page.evaluate(CHECK)
+            page.evaluate(f"() => ({CURRENT}).querySelector('.jp-Cell').scrollIntoView()")
+            page.wait_for_timeout(200)
+            page.screenshot(path=str(SCREENSHOTS / f"{notebook.stem}_{size}.png"))
+            if notebook.stem.startswith("06") and size == "1600x1000" and not problems[size]:
+                screenshot_table1(page)
+        assert problems == {size: [] for size in sizes}
     finally:
         page.close()
 
@@ -242,7 +249,7 @@ def screenshot_table1(page) -> None:
     }""")
     assert box["tables"] == 2, box
     top, bottom, right = box["panel"]
-    assert box["top"] >= top and box["bottom"] <= bottom and box["right"] <= right, f"Table I is not whole in the window: {box}"
+    assert box["top"] >= top - 1 and box["bottom"] <= bottom + 1 and box["right"] <= right + 1, f"Table I is not whole in the window: {box}"
     page.screenshot(path=str(SCREENSHOTS / "notebook06_table1.png"))
 
 

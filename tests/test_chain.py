@@ -30,9 +30,10 @@ def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
     pool = read_manifest("smoke", "02_trajectory_pool")["summary"]
     assert pool["problems"] == 28 and pool["trajectories"] >= 10
     # every problem the chain planned came from the committed cache (else refresh it: tests/conftest.py)
-    from tests.conftest import SMOKE_PLANNER_CACHE
+    from tests.conftest import PLANNER_CACHE
 
-    assert sorted(p.name for p in (tmp / "data/planner_cache").iterdir()) == sorted(p.name for p in SMOKE_PLANNER_CACHE.iterdir())
+    planned = {p.name for p in (tmp / "data/planner_cache").iterdir()} - {p.name for p in PLANNER_CACHE.iterdir()}
+    assert not planned, f"the smoke chain planned {len(planned)} problem(s) the committed cache lacks: refresh it"
     assert (tmp / "figures/smoke/storyboard.png").stat().st_size > 10_000
     users = read_manifest("smoke", "03_simulated_users")["summary"]
     assert users["examples"] == pytest.approx(config.dataset.examples, rel=0.01)

@@ -56,11 +56,11 @@ def agreement(versus: pd.DataFrame) -> dict[str, float | int]:
             "PR_mean_abs_delta": round(float(pr.delta.abs().mean()), 3) if len(pr) else float("nan")}
 
 
-def versus_html(versus: pd.DataFrame, reading: str) -> str:
+def versus_html(versus: pd.DataFrame, reading: str, metrics: tuple[str, ...] = ("TPR", "AOR")) -> str:
     """One reading against the paper as an HTML table: a row per model, a column per (metric,
-    beta_eval); each cell ours with its interval, and below it the paper's value and Δ."""
-    keys = [(m, b) for m in ("TPR", "AOR") for b in BETA_ORDER]
-    head = ("<tr><th rowspan='2'>model</th>" + "".join(f"<th colspan='4' style='text-align:center'>{m}</th>" for m in ("TPR", "AOR"))
+    beta_eval) of ``metrics``; each cell ours with its interval, and below it the paper's value and Δ."""
+    keys = [(m, b) for m in metrics for b in BETA_ORDER]
+    head = ("<tr><th rowspan='2'>model</th>" + "".join(f"<th colspan='4' style='text-align:center'>{m}</th>" for m in metrics)
             + "</tr><tr>" + "".join(f"<th style='text-align:center'>β_eval = {BETA_MD[b]}</th>" for _, b in keys) + "</tr>")
     index = versus.set_index(["model", "metric", "beta_eval"])
     rows = []
@@ -75,7 +75,8 @@ def versus_html(versus: pd.DataFrame, reading: str) -> str:
                          f"<small style='white-space:nowrap'>paper {c.paper:.2f}</small><br>"
                          f"<small style='white-space:nowrap'>Δ {c.delta:+.2f}</small></td>")
         rows.append(f"<tr><th style='text-align:left'>{model}</th>{''.join(cells)}</tr>")
-    return (f"<table><caption>Ours against the paper: {reading}</caption><thead>{head}</thead>"
+    caption = reading if metrics == ("TPR", "AOR") else f"{reading}, {' and '.join(metrics)}"
+    return (f"<table><caption>Ours against the paper: {caption}</caption><thead>{head}</thead>"
             f"<tbody>{''.join(rows)}</tbody></table>")
 
 

@@ -210,15 +210,17 @@ def scaling_summary(table: pd.DataFrame, metric: str = "test TPR none") -> pd.Da
         table: :func:`read_scaling_csv`.
 
     Returns:
-        Index (model, split, sizes, learning rate, patience); a column per training-sequence
-        count, then ``paper`` (its Table I, M = 2,627,664).
+        Index (model, split: ``pairs`` or ``headline``, sizes, lr, patience); a column per
+        training-sequence count, then ``paper`` (its Table I, M = 2,627,664).
     """
     from .paper import paper_table1
 
     reference = paper_table1()
     paper = reference[(reference.metric == "TPR") & (reference.beta_eval == "none")].set_index("model").paper
     keys = ["model", "split", "sizes", "learning_rate", "patience"]
-    wide = table.pivot_table(index=keys, columns="train sequences", values=metric, aggfunc="first")
-    wide.columns = [f"{n:,} seq." for n in wide.columns]
+    short = table.assign(split=table.split.replace({"pairs_and_preferences": "headline"}))
+    wide = short.pivot_table(index=keys, columns="train sequences", values=metric, aggfunc="first")
+    wide.columns = [f"{n:,}" for n in wide.columns]
     wide["paper"] = [paper.get(model, np.nan) for model in wide.index.get_level_values("model")]
-    return wide.rename_axis(index={"learning_rate": "learning rate"})
+    wide.columns.name = "training sequences"
+    return wide.rename_axis(index={"learning_rate": "lr"})
