@@ -1,6 +1,6 @@
 """The query page's timings, as participants meet them, in Debian's Chromium (Playwright).
 
-    .venv/bin/python benchmarks/bench_session.py [--participants 1] [--rounds 3] [--config configs/default.yaml]
+    .venv/bin/python benchmarks/bench_session.py [--participants 1] [--rounds 3] [--config configs/default.yaml] [--pool 0]
 
 Needs the run's artifacts (``make reproduce`` for the default run). Serves notebook 09 with
 Voilà on a free port (as ``make session`` does); then, twice — idle, and with busy loops on
@@ -79,6 +79,21 @@ def server_memory_mb(pid: int) -> float:
     return sum(p.memory_info().rss for p in [root, *root.children(recursive=True)]) / 2**20
 
 
+def warm_pool(pid: int, size: int, timeout_s: float = 300) -> None:
+    """Wait until the server has ``size`` kernels and they have gone quiet (each has run the
+    page's imports and waits for its visitor)."""
+    import psutil
+
+    deadline = time.time() + timeout_s
+    while time.time() < deadline:
+        kernels = [p for p in psutil.Process(pid).children(recursive=True) if "ipykernel" in " ".join(p.cmdline())]
+        if len(kernels) >= size and sum(p.cpu_percent(interval=0.5) for p in kernels) < 10 * size:
+            print(f"pool of {len(kernels)} pre-started kernels ready", flush=True)
+            return
+        time.sleep(1)
+    print(f"the pool of {size} kernels was not ready within {timeout_s:.0f} s", flush=True)
+
+
 def summary(name: str, values: list[float]) -> str:
     return f"{name}: median {np.median(values):.2f} s, 95th percentile {np.percentile(values, 95):.2f} s (n = {len(values)})"
 
@@ -89,6 +104,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--config", default="configs/default.yaml")
     parser.add_argument("--conditions", default="idle,loaded")
+    parser.add_argument("--pool", type=int, default=0,
+                        help="kernels Voilà pre-starts (--preheat_kernel --pool_size, as make session does); 0: none")
     args = parser.parse_args()
 
     study = load_config(ROOT / args.config)
@@ -99,9 +116,13 @@ def main() -> None:
     folder = Path(tempfile.mkdtemp())
     served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", folder / "09_query_session.ipynb")
     port = free_port()
-    server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), str(served), "--no-browser", f"--port={port}", "--Voila.ip=127.0.0.1"],
-                              cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "MPLBACKEND": "agg"})
+    preheat = ["--preheat_kernel=True", f"--pool_size={args.pool}"] if args.pool > 0 else []
+    server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), str(served), "--no-browser", f"--port={port}", "--Voila.ip=127.0.0.1",
+                               *preheat], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              env={**os.environ, "MPLBACKEND": "agg"})
     wait_until_serving(f"http://127.0.0.1:{port}")
+    if args.pool > 0:
+        warm_pool(server.pid, args.pool)
     url = f"http://127.0.0.1:{port}/?config={args.config}"
     material = study_of(data, study)
     expected = expected_storyboards(material[2])
@@ -110,6 +131,8 @@ def main() -> None:
         for condition in args.conditions.split(","):
             visits, memory = [], []
             for _ in range(args.rounds):
+                if args.pool > 0:
+                    warm_pool(server.pid, args.pool)  # the pool refills after each round
                 participants = [Participant(material, int(rng.integers(material[3].size)), expected, gap_s=0.3)
                                 for _ in range(args.participants)]
                 started = time.perf_counter()

@@ -39,14 +39,16 @@ FINAL_SCREENSHOT = ARTIFACTS / "query_session_final.png"
 LOOK_S = 1.0  # the participant looks at each pair this long (the page ignores clicks in its first 0.25 s: repeats)
 
 
-def serve(chain, **parameters):
-    """Voilà serving notebook 09 (with the experimenter's ``parameters``) on the chain's artifacts."""
+def serve(chain, pool: int = 0, **parameters):
+    """Voilà serving notebook 09 (with the experimenter's ``parameters``) on the chain's artifacts;
+    ``pool`` kernels pre-started (``make session``'s ``--preheat_kernel``), 0 for none."""
     port = free_port()
     env = {**os.environ, "MPLBACKEND": "agg"}  # chain's PREFSTUDY_DATA / _FIGURES are set by its fixture
     from prefstudy.session.page import write_participant_notebook
 
     served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", chain / "session/09_query_session.ipynb", **parameters)
-    server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), str(served), "--no-browser", f"--port={port}", "--Voila.ip=127.0.0.1"],
+    preheat = ["--preheat_kernel=True", f"--pool_size={pool}"] if pool else []
+    server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), str(served), "--no-browser", f"--port={port}", "--Voila.ip=127.0.0.1", *preheat],
                               cwd=ROOT, env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 90
@@ -66,6 +68,11 @@ def serve(chain, **parameters):
 @pytest.fixture
 def voila(chain):
     yield from serve(chain)
+
+
+@pytest.fixture
+def voila_preheated(chain):
+    yield from serve(chain, pool=1)
 
 
 @pytest.fixture
@@ -336,3 +343,19 @@ def test_a_participant_answers_ten_queries_chosen_on_the_learned_posterior(voila
         asked.append(chosen)
         codes.append(ANSWER_CODES[answer["answer"]])
     assert differs > 0  # the learned posterior chose otherwise than the exact one would have, at least once
+
+
+def test_a_pre_started_kernel_waits_for_its_visitor_and_reads_the_url(voila_preheated):
+    """With ``make session``'s pool (``--preheat_kernel``) the kernel runs the page's imports before anyone
+    comes, then waits in ``page_settings`` for the request: the visitor's ``?config=`` and ``?experimenter=``
+    are the ones the session records, and the whole session works."""
+    from tests.participant_driver import Participant, expected_storyboards, run_participants, study_of
+
+    url, data = voila_preheated
+    time.sleep(20)  # the pool's kernel starts and imports while nobody visits
+    study = study_of(data, load_config(ROOT / "configs/smoke.yaml"))
+    (visit,) = run_participants(url + "?config=configs/smoke.yaml&experimenter=1",
+                                [Participant(study, 13, expected_storyboards(study[2]))], CHROMIUM)
+    assert not visit.problems, visit.problems
+    record = saved(data, visit.session)
+    assert record["config"] == "smoke" and record["mode"] == "experimenter" and record["complete"]

@@ -42,7 +42,16 @@ SIDES = ("left", "right", "none")  # what a participant clicks: "I prefer A" (le
 
 def page_settings(config: str, session: str) -> dict:
     """The notebook's parameters, overridden by the served page's URL query string (Voilà puts
-    it in the kernel's ``QUERY_STRING``): ``config``, ``session`` and ``experimenter``."""
+    it in the kernel's ``QUERY_STRING``): ``config``, ``session`` and ``experimenter``.
+
+    In a kernel Voilà pre-started (``--preheat_kernel``, ``make session``'s pool), this is where it
+    waits for its visitor: everything before (the interpreter, the imports) is done ahead."""
+    try:
+        from voila.utils import wait_for_request
+    except ImportError:  # outside Voilà's environment (a test, a terminal)
+        pass
+    else:
+        wait_for_request()  # returns at once unless the kernel was pre-started
     query = parse_qs(os.environ.get("QUERY_STRING", ""))
     return {"config": query.get("config", [config])[0], "session": query.get("session", [session])[0],
             "experimenter": query.get("experimenter", [""])[0] in ("1", "true", "yes")}
