@@ -86,8 +86,18 @@ def warm_pool(pid: int, size: int, timeout_s: float = 300) -> None:
 
     deadline = time.time() + timeout_s
     while time.time() < deadline:
-        kernels = [p for p in psutil.Process(pid).children(recursive=True) if "ipykernel" in " ".join(p.cmdline())]
-        if len(kernels) >= size and sum(p.cpu_percent(interval=0.5) for p in kernels) < 10 * size:
+        kernels = []
+        for p in psutil.Process(pid).children(recursive=True):
+            try:
+                if "ipykernel" in " ".join(p.cmdline()):
+                    kernels.append(p)
+            except psutil.Error:  # a kernel that ended meanwhile (a zombie until reaped)
+                pass
+        try:
+            busy = sum(p.cpu_percent(interval=0.5) for p in kernels)
+        except psutil.Error:
+            continue
+        if len(kernels) >= size and busy < 10 * size:
             print(f"pool of {len(kernels)} pre-started kernels ready", flush=True)
             return
         time.sleep(1)
@@ -121,8 +131,6 @@ def main() -> None:
                                *preheat], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                               env={**os.environ, "MPLBACKEND": "agg"})
     wait_until_serving(f"http://127.0.0.1:{port}")
-    if args.pool > 0:
-        warm_pool(server.pid, args.pool)
     url = f"http://127.0.0.1:{port}/?config={args.config}"
     material = study_of(data, study)
     expected = expected_storyboards(material[2])
