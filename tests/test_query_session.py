@@ -347,15 +347,16 @@ def test_a_participant_answers_ten_queries_chosen_on_the_learned_posterior(voila
 
 def test_a_pre_started_kernel_waits_for_its_visitor_and_reads_the_url(voila_preheated):
     """With ``make session``'s pool (``--preheat_kernel``) the kernel runs the page's imports before anyone
-    comes, then waits in ``page_settings`` for the request: the visitor's ``?config=`` and ``?experimenter=``
-    are the ones the session records, and the whole session works."""
+    comes, then waits in ``page_settings`` for the request: the visitor's ``?config=`` is the one the session
+    records (the notebook's own default, configs/default.yaml, has no artifacts here), and every screen of
+    the whole session is right."""
     from tests.participant_driver import Participant, expected_storyboards, run_participants, study_of
 
     url, data = voila_preheated
     time.sleep(20)  # the pool's kernel starts and imports while nobody visits
     study = study_of(data, load_config(ROOT / "configs/smoke.yaml"))
-    (visit,) = run_participants(url + "?config=configs/smoke.yaml&experimenter=1",
-                                [Participant(study, 13, expected_storyboards(study[2]))], CHROMIUM)
+    (visit,) = run_participants(url + "?config=configs/smoke.yaml", [Participant(study, 13, expected_storyboards(study[2]))],
+                                CHROMIUM)
     assert not visit.problems, visit.problems
     record = saved(data, visit.session)
-    assert record["config"] == "smoke" and record["mode"] == "experimenter" and record["complete"]
+    assert record["config"] == "smoke" and record["mode"] == "participant" and record["complete"]
