@@ -700,7 +700,7 @@ def test_sweep_notebooks_die_with_the_driver(chain, tmp_path):
     from tests.conftest import chain_command
     from tests.test_sweep import long_training_config
 
-    config = long_training_config(chain, tmp_path, ("distribution_none", "compositional_single_1"))
+    config = long_training_config(chain, tmp_path, ("distribution_none", "compositional_single_1"), epochs=100)  # killed, never run out
     folders = [chain / "data/smoke_long/05_train_model" / m for m in ("distribution_none", "compositional_single_1")]
     args, env = chain_command(chain, "--to", "05", config=config, command="sweep")
     sweep = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -49,12 +49,13 @@ def test_sweep_trains_on_ray_and_its_tables_equal_the_runners(chain, smoke_chain
     assert again.returncode == 0 and "sweep:" not in again.stdout  # nothing stale: Ray is not even started
 
 
-def long_training_config(chain, tmp_path, models=("distribution_none",)):
+def long_training_config(chain, tmp_path, models=("distribution_none",), epochs: int = 40):
     """A longer-training copy of the smoke config, on the smoke chain's stages 01-04: 40 epochs
     (800 evaluations), long enough that a kill at the first checkpoint lands mid-training, short
-    enough for the uninterrupted reference run (the resume test asserts the first)."""
+    enough for the uninterrupted reference run (the resume test asserts the first); a test that never
+    lets training finish takes more, so that no task ends before the others have started."""
     config = tmp_path / "smoke_long.yaml"
-    config.write_text(SMOKE.read_text().replace("max_epochs: 2", "max_epochs: 40\n  patience: 100000").split("  models:")[0]
+    config.write_text(SMOKE.read_text().replace("max_epochs: 2", f"max_epochs: {epochs}\n  patience: 100000").split("  models:")[0]
                       + f"  models: [{', '.join(models)}]\n")
     (chain / "runs/smoke_long").mkdir()
     for stage in sorted((chain / "data/smoke").glob("0[1-4]_*")):
