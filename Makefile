@@ -12,7 +12,8 @@ QUIET := 2>&1 | { grep -v "is ignored: it is neither a file nor a directory" || 
 env: $(STAMP)
 
 # Which build of the locked torch version (the lock pins torch==2.13.0, no machine path and no
-# local version): `local` (default) installs it from pip's configured sources as they are: on the
+# local version): `local` (default) installs it from pip's configured sources as they are (uv is given
+# the same sources: tools/uv_sources.py): on the
 # developers' and CI's machines pip's find-links hold the CPU wheel (2.13.0+cpu, which
 # ==2.13.0 matches and pip prefers), on a stock machine with only PyPI it is PyPI's build;
 # `cpu` takes the CPU build from PyTorch's CPU index; `cuda` takes the same version's CUDA build
@@ -24,17 +25,19 @@ TORCH_INDEX_cpu := https://download.pytorch.org/whl/cpu
 TORCH_INDEX_cuda := https://download.pytorch.org/whl/$(CUDA)
 TORCH_VERSION := $(shell sed -n 's/^torch==\([0-9.]*\).*/\1/p' environment.lock)
 BUILD := $(VENV)/.torch-build
+UV := $(VENV)/bin/uv
 
 # (Re)create the environment when it is missing, a lock or pyproject.toml changed, or TORCH changed.
 $(STAMP): environment.lock environment-nodeps.lock pyproject.toml $(if $(filter-out $(shell cat $(BUILD) 2>/dev/null),$(TORCH)),FORCE)
 	@case "$(TORCH)" in local|cpu|cuda) ;; *) echo "make env: TORCH=$(TORCH) is not a build; use TORCH=local, cpu or cuda"; exit 2;; esac
 	@test -x $(PY) || python3 -m venv $(VENV)
+	@test -x $(UV) || $(PY) -m pip install -q uv==0.13.15 $(QUIET)  # uv installs the lock in seconds where pip takes minutes
 ifeq ($(TORCH),local)
-	$(PY) -m pip install -q -r environment.lock $(QUIET)
+	$(UV) pip install --python $(PY) -q $$($(PY) tools/uv_sources.py) -r environment.lock
 else
 	grep -v '^torch==' environment.lock > $(VENV)/lock-without-torch.txt
-	$(PY) -m pip install -q torch==$(TORCH_VERSION)$(if $(filter cpu,$(TORCH)),+cpu) --index-url $(TORCH_INDEX_$(TORCH)) $(QUIET)
-	$(PY) -m pip install -q -r $(VENV)/lock-without-torch.txt $(QUIET)
+	$(UV) pip install --python $(PY) -q torch==$(TORCH_VERSION)$(if $(filter cpu,$(TORCH)),+cpu) --index-url $(TORCH_INDEX_$(TORCH))
+	$(UV) pip install --python $(PY) -q $$($(PY) tools/uv_sources.py) -r $(VENV)/lock-without-torch.txt
 endif
 	$(PY) -m pip install -q --no-deps --require-hashes -r environment-nodeps.lock $(QUIET)
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e . $(QUIET)
@@ -92,7 +95,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check prefstudy tests benchmarks notebooks
 
 unit: $(STAMP)
-	MPLBACKEND=agg $(PY) -m pytest tests -q
+	MPLBACKEND=agg $(PY) -m pytest tests -q -n 2 --dist loadgroup  # two workers: much of the suite waits on browsers and kernels
 
 # nbval re-executes the committed notebooks: their figures go to runs/, never over the committed ones.
 nbval: $(STAMP)
@@ -116,6 +119,6 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_active.py
 	$(PY) benchmarks/bench_session.py
 
-# Regenerate environment.lock from requirements.in (needs uv: pip install uv).
+# Regenerate environment.lock from requirements.in (with the uv that make env installs).
 lock:
-	uv pip compile requirements.in --python-version 3.11 --no-header -o environment.lock
+	$(UV) pip compile requirements.in --python-version 3.11 --no-header -o environment.lock

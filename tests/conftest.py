@@ -24,6 +24,17 @@ planner:
 """
 
 
+def pytest_collection_modifyitems(config, items):
+    """``make unit`` runs the suite on two pytest-xdist workers (``--dist loadgroup``): the tests
+    that read the smoke chain share one worker, so that the chain is built once, and so do the
+    tests that share test_browser's JupyterLab server; the rest go wherever a worker is free."""
+    for item in items:
+        if "smoke_chain" in item.fixturenames:
+            item.add_marker(pytest.mark.xdist_group("smoke_chain"))
+        elif item.module.__name__.rpartition(".")[2] == "test_browser":
+            item.add_marker(pytest.mark.xdist_group("jupyterlab"))
+
+
 @pytest.fixture
 def isolated(tmp_path, monkeypatch):
     """Artifacts and figures go under tmp_path."""
