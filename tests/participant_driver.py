@@ -49,13 +49,17 @@ def cpu_hogs(count: int | None = None):
 @dataclass
 class Visit:
     """What one participant met: the session id, the seconds from the URL to the consent screen
-    and to question 1, from each click to the next question, and every problem seen."""
+    and to question 1, from each click to the next question, and every problem seen; and the
+    pictures each screen showed (where, the query's pair or None, the pictures), compared with
+    the stand-alone drawings once every visit has ended (drawing them during the visits would
+    stall every participant's browser driver, and so their timings)."""
 
     session: str = ""
     to_consent_s: float = float("nan")
     to_first_query_s: float = float("nan")
     clicks_s: list[float] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
+    pictures: list[tuple[str, tuple[int, int] | None, list[bytes]]] = field(default_factory=list)
 
 
 class Participant:
@@ -82,15 +86,14 @@ class Participant:
         await page.wait_for_selector(selector, state="attached", timeout=timeout_s * 1000)
         return await page.evaluate("() => ({...document.querySelector('span.page-state').dataset})")
 
-    async def _check_screen(self, page, visit: Visit, where: str, images: list[bytes]) -> None:
-        """The visible pictures are exactly ``images``, and no text output is on the page."""
+    async def _check_screen(self, page, visit: Visit, where: str, pair: tuple[int, int] | None = None) -> None:
+        """No text output is on the page; the visible pictures are kept for :meth:`check_pictures`
+        (exactly the pair's stand-alone drawings, or none when ``pair`` is None)."""
         shown = await page.evaluate("""async () => {
             const visible = [...document.querySelectorAll('img')].filter(i => i.offsetParent !== null && i.getBoundingClientRect().width > 0);
             return await Promise.all(visible.map(async i => await (await fetch(i.src)).text()));
         }""")
-        if [s.encode() for s in shown] != images:
-            visit.problems.append(f"{where}: {len(shown)} pictures shown, not the {len(images)} drawn alone "
-                                  f"(viewBoxes {[s[s.find('viewBox'):s.find('viewBox') + 40] for s in shown]})")
+        visit.pictures.append((where, pair, [s.encode() for s in shown]))
         outputs = await page.evaluate("""() => [...document.querySelectorAll('.jp-OutputArea-output pre, .jp-RenderedText')]
             .filter(e => e.offsetParent !== null).map(e => e.innerText)""")
         body = await page.inner_text("body")
@@ -107,7 +110,7 @@ class Participant:
             await page.goto(url, timeout=FIRST_SCREEN_S * 1000)
             visit.session = (await self._state(page, "consent", timeout_s=FIRST_SCREEN_S))["session"]
             visit.to_consent_s = time.perf_counter() - start
-            await self._check_screen(page, visit, "consent", [])
+            await self._check_screen(page, visit, "consent")
             opened = time.perf_counter()
             await page.get_by_role("button", name="I agree, start").click()
             await self._state(page, "instructions")
@@ -118,7 +121,7 @@ class Participant:
             number = 1
             while True:
                 left, right = int(state["left"]), int(state["right"])
-                await self._check_screen(page, visit, f"question {number}", self.expected_svg((left, right)))
+                await self._check_screen(page, visit, f"question {number}", (left, right))
                 if number == 1 and self.screenshot is not None:
                     await page.screenshot(path=str(self.screenshot))
                 await asyncio.sleep(self.gap_s)
@@ -131,7 +134,7 @@ class Participant:
                 state = await self._state(page, "query", number + 1)
                 visit.clicks_s.append(time.perf_counter() - clicked)
                 number += 1
-            await self._check_screen(page, visit, "own preference", [])
+            await self._check_screen(page, visit, "own preference")
             await self._state_preference(page)
             await page.get_by_role("button", name="Save my answers").click()
             await self._state(page, "reveal")
@@ -144,6 +147,14 @@ class Participant:
             await context.close()
         return visit
 
+    def check_pictures(self, visit: Visit) -> None:
+        """Each screen showed exactly the pictures drawn alone for it (a problem per one that did not)."""
+        for where, pair, shown in visit.pictures:
+            images = [] if pair is None else self.expected_svg(pair)
+            if shown != images:
+                visit.problems.append(f"{where}: {len(shown)} pictures shown, not the {len(images)} drawn alone "
+                                      f"(viewBoxes {[s[s.find(b'viewBox'):s.find(b'viewBox') + 40] for s in shown]})")
+
     async def _state_preference(self, page) -> None:
         from prefstudy.session.page import question
 
@@ -155,7 +166,8 @@ class Participant:
 
 
 def run_participants(url: str, participants: list[Participant], chromium: str, stagger_s: float = 0.0) -> list[Visit]:
-    """Every participant's visit at once (each ``stagger_s`` after the previous), in one browser."""
+    """Every participant's visit at once (each ``stagger_s`` after the previous), in one browser;
+    then each visit's pictures checked (:meth:`Participant.check_pictures`)."""
     from playwright.async_api import async_playwright
 
     async def main() -> list[Visit]:
@@ -170,7 +182,10 @@ def run_participants(url: str, participants: list[Participant], chromium: str, s
             await browser.close()
             return list(visits)
 
-    return asyncio.run(main())
+    visits = asyncio.run(main())
+    for participant, visit in zip(participants, visits):
+        participant.check_pictures(visit)
+    return visits
 
 
 def study_of(data: Path, config) -> tuple:

@@ -95,16 +95,16 @@ def test_each_preferences_optimal_plan_is_the_pools_best_for_it(smoke_chain):
             assert costs[t, p] == pytest.approx(costs[mine, p].min()), space.label(p)
 
 
-def test_second_run_skips_fresh_stages_and_force_reruns(smoke_chain):
-    tmp, _ = smoke_chain
+def test_second_run_skips_fresh_stages_and_force_reruns(chain):
+    tmp = chain
     again = run_chain(tmp, "--to", "01")
     assert again.returncode == 0 and "01] pddl_domain: up to date, skipped" in again.stdout
     forced = run_chain(tmp, "--to", "01", "--force")
     assert forced.returncode == 0 and "01] pddl_domain: done" in forced.stdout
 
 
-def test_bad_stage_range_is_one_line(smoke_chain):
-    tmp, _ = smoke_chain
+def test_bad_stage_range_is_one_line(chain):
+    tmp = chain
     bad = run_chain(tmp, "--from", "09")
     assert bad.returncode == 2 and "--from 09: no such stage" in bad.stderr and "Traceback" not in bad.stderr
 

@@ -692,6 +692,26 @@ def test_a_model_folder_copied_over_another_is_refused(chain):
     assert result.returncode == 2 and "'05_train_model/single_none' lies in the folder of '05_train_model/single_10'" in line
 
 
+def test_a_writer_whose_run_owner_died_writes_nothing(tmp_path):
+    """A process that carries a run owner's identity (a sweep task's notebook) and outlives it:
+    its next artifact write exits the process before the rename, and nothing lands; while the
+    owner lives, the same write lands."""
+    from prefstudy.core.lifetime import OWNER_DIED_STATUS, OWNER_ENV
+
+    owner = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    identity = f"{__import__('socket').gethostname()} {owner.pid} {psutil.Process(owner.pid).create_time():.3f}"
+    write = [sys.executable, "-c", "import sys; from pathlib import Path; from prefstudy.core.artifacts import atomic_write_bytes; "
+             "atomic_write_bytes(Path(sys.argv[1]), b'x')"]
+    env = {**__import__("os").environ, OWNER_ENV: identity}
+    alive = subprocess.run([*write, str(tmp_path / "while_alive.bin")], env=env, cwd=ROOT)
+    owner.kill()
+    owner.wait()
+    dead = subprocess.run([*write, str(tmp_path / "after_death.bin")], env=env, cwd=ROOT)
+    assert alive.returncode == 0 and (tmp_path / "while_alive.bin").read_bytes() == b"x"
+    assert dead.returncode == OWNER_DIED_STATUS
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["while_alive.bin"]  # no file, no temporary file
+
+
 def test_sweep_notebooks_die_with_the_driver(chain, tmp_path):
     """kill -9 of the sweep's driver (its run lock dies with it): its tasks' notebooks are
     killed by the tasks' watch of the driver, not seconds later with Ray's workers, so no

@@ -24,37 +24,15 @@ from pathlib import Path
 
 from ..core.artifacts import DATA_ROOT_ENV, FIGURES_ROOT_ENV, PROJECT_ROOT, data_root, figures_root
 from ..core.errors import PrefstudyError
+from ..core.lifetime import OWNER_ENV, owner_alive, owner_identity
 from .stages import is_fresh
 
 CANCEL_WAIT_S = 10.0  # how long cancelled tasks get to stop their notebooks (runner.STOP_GRACE_S, and some)
 # A task's notebook writes under the driver's run lock: a task on the driver's node watches the
 # driver and kills its notebook within POLL_S (and the kill) of the driver's death, where Ray's
-# own clean-up of a dead driver's workers takes seconds.
-DRIVER_ENV = "PREFSTUDY_SWEEP_DRIVER"  # "host pid start-time" of the sweep's driver
+# own clean-up of a dead driver's workers takes seconds; and its writes check the driver too
+# (core.lifetime.OWNER_ENV), for a machine too busy to run the watch in time.
 POLL_S = 0.1
-
-
-def driver_identity() -> str:
-    """This process as a task's notebook watches it: host, PID and start time (a reused PID is not it)."""
-    import psutil
-
-    return f"{socket.gethostname()} {os.getpid()} {psutil.Process().create_time():.3f}"
-
-
-def driver_alive(identity: str) -> bool:
-    """Whether the driver named by :func:`driver_identity` still runs; True when it is on
-    another node (this node cannot see it; Ray stops a dead driver's tasks there) or unnamed."""
-    import psutil
-
-    host, _, rest = identity.partition(" ")
-    pid, _, created = rest.partition(" ")
-    if host != socket.gethostname() or not pid.isdigit():
-        return True
-    try:
-        process = psutil.Process(int(pid))
-        return process.status() != psutil.STATUS_ZOMBIE and f"{process.create_time():.3f}" == created
-    except psutil.NoSuchProcess:
-        return False
 
 
 def execute_task(args: list[str], env: dict[str, str], root: str) -> tuple[int, str, float]:
@@ -72,17 +50,17 @@ def execute_task(args: list[str], env: dict[str, str], root: str) -> tuple[int, 
             return 2, f"node {host}: {path} does not exist there; each node needs the project and the data at the same path", 0.0
     started = time.perf_counter()
     process, log = start_execute(args, {**os.environ, **env}, root)
-    driver = env.get(DRIVER_ENV, "")
+    driver = env.get(OWNER_ENV, "")
     try:
         # ray.cancel interrupts this thread between bytecodes, not inside a blocking wait: poll
         while process.poll() is None:
             time.sleep(POLL_S)
-            if not driver_alive(driver):  # the driver was killed: its lock is gone, so write no more
+            if not owner_alive(driver):  # the driver was killed: its lock is gone, so write no more
                 kill_trees([process.pid])
                 process.wait()
                 return 1, "the sweep's driver died; its notebook was killed", time.perf_counter() - started
     except KeyboardInterrupt:  # ray.cancel: stop the notebook and its kernel before giving up the worker
-        stop_trees([process.pid])
+        (stop_trees if owner_alive(driver) else kill_trees)([process.pid])  # no clean-up writes for a dead driver
         process.wait()
         raise
     error = "" if process.returncode == 0 else execute_error(log, process.returncode)
@@ -143,7 +121,7 @@ def ray_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell
     where = connect(config, address)
     print(f"[{spec.number}] sweep: {len(todo)} training task(s) on {where}; {finished} of {total} up to date", flush=True)
     env = {DATA_ROOT_ENV: str(data_root()), FIGURES_ROOT_ENV: str(figures_root()),
-           "MPLBACKEND": os.environ.get("MPLBACKEND", "agg"), DRIVER_ENV: driver_identity()}
+           "MPLBACKEND": os.environ.get("MPLBACKEND", "agg"), OWNER_ENV: owner_identity()}
     task = ray.remote(execute_task).options(num_cpus=config.training.threads,
                                             num_gpus=1 if config.training.device == "cuda" else 0, max_retries=0)
     labels = {task.remote(args, env, str(PROJECT_ROOT)): (label, variant) for label, variant, args in todo}

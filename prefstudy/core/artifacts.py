@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ArtifactError
+from .lifetime import exit_if_owner_died
 
 DATA_ROOT_ENV = "PREFSTUDY_DATA"
 FIGURES_ROOT_ENV = "PREFSTUDY_FIGURES"
@@ -40,6 +41,7 @@ def _atomic_write(path: Path, data: bytes) -> None:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would make artifacts private
+        exit_if_owner_died(tmp)  # a sweep task's notebook outliving its driver writes nothing (core.lifetime)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

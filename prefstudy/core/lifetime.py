@@ -4,6 +4,12 @@ The runner starts one ``execute`` child per notebook (its own session, so that C
 the runner alone), and each child starts a kernel. A runner killed with SIGKILL, or by the
 OOM killer, cannot stop them, so each asks Linux to send it SIGKILL when its parent dies
 (``PR_SET_PDEATHSIG``): the child when the runner dies, the kernel when its child dies.
+
+A sweep's notebooks run in Ray's workers, not under the process that holds the run's lock (the
+sweep's driver), so their parent outlives it. They carry the driver's identity in
+:data:`OWNER_ENV` instead: a task watches it and kills its notebook when it dies, and every
+artifact write checks it just before its rename (:func:`exit_if_owner_died`), so that nothing
+lands after the owner's death even on a machine too busy to run the watch in time.
 """
 
 from __future__ import annotations
@@ -13,7 +19,51 @@ import signal
 import sys
 
 PARENT_ENV = "PREFSTUDY_EXECUTE_PID"  # set by an ``execute`` child for the kernel it starts
+OWNER_ENV = "PREFSTUDY_RUN_OWNER"  # "host pid start-time" of the process holding the run's lock (a sweep's driver)
+OWNER_DIED_STATUS = 137  # what a writer exits with when the run's owner has died (as if killed)
 _PR_SET_PDEATHSIG = 1
+
+
+def owner_identity() -> str:
+    """This process as :data:`OWNER_ENV` names it: host, PID and start time (a reused PID is not it)."""
+    import socket
+
+    import psutil
+
+    return f"{socket.gethostname()} {os.getpid()} {psutil.Process().create_time():.3f}"
+
+
+def owner_alive(identity: str | None = None) -> bool:
+    """Whether the process named by :func:`owner_identity` (default: this process's
+    :data:`OWNER_ENV`) still runs; True when none is named, or when it is on another node
+    (this node cannot see it; Ray stops a dead driver's tasks there)."""
+    import socket
+
+    import psutil
+
+    identity = os.environ.get(OWNER_ENV, "") if identity is None else identity
+    host, _, rest = identity.partition(" ")
+    pid, _, created = rest.partition(" ")
+    if host != socket.gethostname() or not pid.isdigit():
+        return True
+    try:
+        process = psutil.Process(int(pid))
+        return process.status() != psutil.STATUS_ZOMBIE and f"{process.create_time():.3f}" == created
+    except psutil.NoSuchProcess:
+        return False
+
+
+def exit_if_owner_died(*leftovers: str | os.PathLike) -> None:
+    """In a process that writes for a run: when the run's owner (:data:`OWNER_ENV`) has died,
+    remove ``leftovers`` (a write's temporary file) and exit at once, as if killed: its lock is
+    gone, so another run may own the data now."""
+    if os.environ.get(OWNER_ENV) and not owner_alive():
+        for path in leftovers:
+            try:
+                os.unlink(path)
+            except FileNotFoundError:
+                pass
+        os._exit(OWNER_DIED_STATUS)
 
 
 def die_with_parent(parent: int | None = None) -> bool:
