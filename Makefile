@@ -95,7 +95,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check prefstudy tests benchmarks notebooks
 
 unit: $(STAMP)
-	MPLBACKEND=agg $(PY) -m pytest tests -q -n 2 --dist loadgroup  # two workers: much of the suite waits on browsers and kernels
+	MPLBACKEND=agg $(PY) -m pytest tests -q
 
 # nbval re-executes the committed notebooks: their figures go to runs/, never over the committed ones.
 nbval: $(STAMP)

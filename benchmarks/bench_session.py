@@ -1,12 +1,14 @@
 """The query page's timings, as participants meet them, in Debian's Chromium (Playwright).
 
     .venv/bin/python benchmarks/bench_session.py [--participants 1] [--rounds 3] [--config configs/default.yaml] [--pool 0]
+        [--reading 0.3] [--arrivals 0]
 
 Needs the run's artifacts (``make reproduce`` for the default run). Serves notebook 09 with
 Voilà on a free port (as ``make session`` does); then, twice — idle, and with busy loops on
 every core (a machine doing ordinary work) — ``--rounds`` rounds of ``--participants``
-scripted participants at once (tests/participant_driver.py: a click 0.3 s after each question
-appears, every screen checked). Prints, for each condition, the median and 95th percentile of:
+scripted participants (tests/participant_driver.py, every screen checked), arriving evenly over
+``--arrivals`` seconds (0: all at once), each clicking ``--reading`` seconds after a question
+appears (``3,8``: a time drawn uniformly from 3 to 8 s per question, as a person reads two plans). Prints, for each condition, the median and 95th percentile of:
 URL -> consent, URL -> question 1 (without reading time), click -> next question; and the
 server's memory (its kernels and their children) per participant at the end of a round. The
 sessions it creates are deleted. First, in this process: one storyboard drawn as the page draws
@@ -116,7 +118,11 @@ def main() -> None:
     parser.add_argument("--conditions", default="idle,loaded")
     parser.add_argument("--pool", type=int, default=0,
                         help="kernels Voilà pre-starts (--preheat_kernel --pool_size, as make session does); 0: none")
+    parser.add_argument("--reading", default="0.3", help="seconds before each click: a number, or LOW,HIGH for a uniform draw")
+    parser.add_argument("--arrivals", type=float, default=0.0, help="seconds over which the participants arrive (0: at once)")
     args = parser.parse_args()
+    reading = tuple(float(x) for x in args.reading.split(",")) if "," in args.reading else float(args.reading)
+    stagger = args.arrivals / max(args.participants - 1, 1)
 
     study = load_config(ROOT / args.config)
     storyboard_timings(study)
@@ -141,20 +147,21 @@ def main() -> None:
             for _ in range(args.rounds):
                 if args.pool > 0:
                     warm_pool(server.pid, args.pool)  # the pool refills after each round
-                participants = [Participant(material, int(rng.integers(material[3].size)), expected, gap_s=0.3)
-                                for _ in range(args.participants)]
+                participants = [Participant(material, int(rng.integers(material[3].size)), expected, gap_s=reading,
+                                            rng=np.random.default_rng(rng.integers(2**32))) for _ in range(args.participants)]
                 started = time.perf_counter()
                 if condition == "loaded":
                     with cpu_hogs():
-                        round_visits = run_participants(url, participants, CHROMIUM)
+                        round_visits = run_participants(url, participants, CHROMIUM, stagger_s=stagger)
                 else:
-                    round_visits = run_participants(url, participants, CHROMIUM)
+                    round_visits = run_participants(url, participants, CHROMIUM, stagger_s=stagger)
                 memory.append(server_memory_mb(server.pid) / args.participants)
                 visits += round_visits
                 print(f"  {condition}: a round of {args.participants} in {time.perf_counter() - started:.1f} s", flush=True)
             problems = [p for v in visits for p in v.problems]
+            arriving = "at once" if not args.arrivals else f"arriving over {args.arrivals:g} s"
             print(f"{condition} ({os.cpu_count()} cores{', every one busy' if condition == 'loaded' else ''}), "
-                  f"{args.participants} participant(s) at once, {args.rounds} round(s):")
+                  f"{args.participants} participant(s) {arriving}, reading {args.reading} s, pool {args.pool}, {args.rounds} round(s):")
             print("  " + summary("URL -> consent", [v.to_consent_s for v in visits]))
             print("  " + summary("URL -> question 1", [v.to_first_query_s for v in visits]) + "  (target: 5 s)")
             print("  " + summary("click -> next question", [c for v in visits for c in v.clicks_s]) + "  (target: 1 s)")

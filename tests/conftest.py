@@ -2,8 +2,6 @@ import os
 import shutil
 import subprocess
 import sys
-import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -24,17 +22,6 @@ planner:
   top_k: 2
   workers: 2
 """
-
-
-def pytest_collection_modifyitems(config, items):
-    """``make unit`` runs the suite on two pytest-xdist workers (``--dist loadgroup``). The tests
-    that read the smoke chain go last, so that the workers run the others while the chain is
-    built (:func:`pytest_sessionstart`); test_browser's tests share one worker, as they share its
-    JupyterLab server."""
-    for item in items:
-        if item.module.__name__.rpartition(".")[2] == "test_browser":
-            item.add_marker(pytest.mark.xdist_group("jupyterlab"))
-    items.sort(key=lambda item: "smoke_chain" in item.fixturenames)  # stable: each part keeps its order
 
 
 @pytest.fixture
@@ -84,66 +71,15 @@ def run_chain(tmp, *extra, config="configs/smoke.yaml", cwd=None, command="run",
 PLANNER_CACHE = ROOT / "tests/fixtures/planner_cache"
 
 
-SMOKE_CHAIN = "smoke_chain"  # the built chain's folder, under the test session's (shared) temporary folder
-_SMOKE_BUILD: dict = {}  # the controller's build of the smoke chain (process, waiting thread)
-
-
-def _build_smoke_chain(folder: Path) -> tuple[subprocess.Popen, threading.Thread]:
-    """Start the smoke chain in ``folder``; a thread writes its exit status, stdout and stderr
-    to ``folder/result.json`` (atomically) when it ends."""
-    import json
-
-    shutil.copytree(PLANNER_CACHE, folder / "data/planner_cache")
-    args, env = chain_command(folder)
-    process = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-    def wait() -> None:
-        stdout, stderr = process.communicate()
-        (folder / "result.json.tmp").write_text(json.dumps({"returncode": process.returncode, "stdout": stdout, "stderr": stderr}))
-        (folder / "result.json.tmp").replace(folder / "result.json")
-
-    thread = threading.Thread(target=wait, daemon=True)
-    thread.start()
-    return process, thread
-
-
-def pytest_sessionstart(session):
-    """Under pytest-xdist, the controller starts the smoke chain at once, in the session's
-    temporary folder that every worker shares: the workers run the tests that do not need it
-    meanwhile, and :func:`smoke_chain` waits for it."""
-    if getattr(session.config.option, "numprocesses", None) and not os.environ.get("PYTEST_XDIST_WORKER"):
-        folder = session.config._tmp_path_factory.getbasetemp() / SMOKE_CHAIN
-        folder.mkdir()
-        _SMOKE_BUILD["process"], _SMOKE_BUILD["thread"] = _build_smoke_chain(folder)
-
-
-def pytest_sessionfinish(session):
-    """The controller's build ends with the session (all of it was needed, or none was)."""
-    process = _SMOKE_BUILD.get("process")
-    if process is not None and process.poll() is None:
-        process.kill()
-        _SMOKE_BUILD["thread"].join(timeout=30)
-
-
 @pytest.fixture(scope="session")
 def smoke_chain(tmp_path_factory):
     """The whole smoke chain, run once per test session (treat it as read-only), on the committed
-    planner cache of its problems (:data:`PLANNER_CACHE`): the xdist controller's build
-    (:func:`pytest_sessionstart`), waited for, or built here when pytest runs alone."""
-    import json
-
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        folder = tmp_path_factory.getbasetemp().parent / SMOKE_CHAIN
-        deadline = time.monotonic() + 1800
-        while not (folder / "result.json").exists() and time.monotonic() < deadline:
-            time.sleep(1)
-        assert (folder / "result.json").exists(), f"the smoke chain was not built in {folder} within 30 min"
-    else:
-        folder = tmp_path_factory.mktemp(SMOKE_CHAIN)
-        _build_smoke_chain(folder)[1].join()
-    first = subprocess.CompletedProcess(args=[], **json.loads((folder / "result.json").read_text()))
+    planner cache of its problems (:data:`PLANNER_CACHE`)."""
+    tmp = tmp_path_factory.mktemp("chain")
+    shutil.copytree(PLANNER_CACHE, tmp / "data/planner_cache")
+    first = run_chain(tmp)
     assert first.returncode == 0, first.stderr[-3000:]
-    return folder, first
+    return tmp, first
 
 
 @pytest.fixture

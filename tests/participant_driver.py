@@ -68,12 +68,20 @@ class Participant:
     Args:
         study: (costs (T, |P|), choice model, trajectory pool, preference space).
         expected_svg: ``f((left, right)) -> [svg_left, svg_right]``, the stand-alone drawings.
+        gap_s: seconds from a question's appearance to the click: a number, or (low, high) for a
+            time drawn uniformly per question from ``rng`` (a person reading two plans).
         screenshot: where to save question 1 as seen (None: nowhere).
+        rng: the generator of the reading times (needed for a (low, high) ``gap_s``).
     """
 
-    def __init__(self, study, preference: int, expected_svg, gap_s: float = 0.3, screenshot: Path | None = None) -> None:
+    def __init__(self, study, preference: int, expected_svg, gap_s: float | tuple[float, float] = 0.3,
+                 screenshot: Path | None = None, rng: np.random.Generator | None = None) -> None:
         self.costs, self.choice, self.pool, self.space = study
-        self.preference, self.expected_svg, self.gap_s, self.screenshot = preference, expected_svg, gap_s, screenshot
+        self.preference, self.expected_svg, self.gap_s, self.screenshot, self.rng = preference, expected_svg, gap_s, screenshot, rng
+
+    def reading_time(self) -> float:
+        """Seconds this participant looks at a question before answering it."""
+        return float(self.gap_s) if np.isscalar(self.gap_s) else float(self.rng.uniform(*self.gap_s))
 
     def button(self, left: int, right: int) -> str:
         from prefstudy.data.users import noise_free_choices
@@ -124,7 +132,7 @@ class Participant:
                 await self._check_screen(page, visit, f"question {number}", (left, right))
                 if number == 1 and self.screenshot is not None:
                     await page.screenshot(path=str(self.screenshot))
-                await asyncio.sleep(self.gap_s)
+                await asyncio.sleep(self.reading_time())
                 clicked = time.perf_counter()
                 await page.get_by_role("button", name=self.button(left, right), exact=True).click()
                 if number == total:

@@ -523,3 +523,27 @@ def test_stage_06_scores_the_snapshot_it_read_and_a_session_saved_meanwhile_make
     assert counts["refused"] == 0 and 1 <= counts["scored"] < on_disk == 1 + len(written)
     assert "sessions changed while it ran" in result.stdout and f"sessions: {counts['scored']} scored" in result.stdout
     assert not is_fresh(config, "06_results_table")  # the next run scores the sessions saved meanwhile
+
+
+def test_the_page_material_is_read_once_per_kernel_with_the_example_drawn_ahead(smoke_chain, monkeypatch):
+    """What notebook 09 reads before its visitor: one object per (config, β, episode) in a
+    process, whose drawer has the instructions' example under way before any visitor asks."""
+    from prefstudy.session.drawings import storyboards_svg
+    from prefstudy.session.material import page_material
+    from prefstudy.session.page import EXAMPLE_TITLES, example_pair
+
+    tmp, _ = smoke_chain
+    monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))
+    page_material.cache_clear()
+    try:
+        material = page_material("configs/smoke.yaml", "10", 0)
+        assert page_material("configs/smoke.yaml", "10", 0) is material
+        pair = example_pair(material.candidates, 0)
+        assert pair is not None and (pair, EXAMPLE_TITLES) in material.drawings._ahead
+        assert material.drawings.storyboards(pair, EXAMPLE_TITLES) == storyboards_svg(material.pool, pair, EXAMPLE_TITLES)
+        assert material.assumed_beta == 10.0 and material.session_arguments()["candidates"] is material.candidates
+    finally:
+        for material in [page_material("configs/smoke.yaml", "10", 0)]:
+            if material.predict is not None:
+                material.predict.close()
+        page_material.cache_clear()

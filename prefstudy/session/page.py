@@ -108,6 +108,13 @@ ELSEWHERE = ("<h2>This session continues in another window</h2><p>Your answers s
 FINISHED = "<h3 class='finished'>Thank you! You can close this page now.</h3>"
 SCREENS = ("consent", "instructions", "query", "state", "reveal", "finished", "elsewhere")
 BIG_BUTTON = {"width": "220px", "height": "46px"}
+EXAMPLE_TITLES = ("Example A", "Example B")
+
+
+def example_pair(candidates, episode: int) -> tuple[int, int] | None:
+    """The instructions' example: the last test pair of ``episode`` (None when it has none)."""
+    ids = np.flatnonzero(candidates.episode == episode)
+    return None if not len(ids) else (int(candidates.pairs[ids[-1]][0]), int(candidates.pairs[ids[-1]][1]))
 PICTURE = {"width": "49.5%", "height": "auto"}
 
 
@@ -129,7 +136,7 @@ class QueryPage:
 
         self.session, self.pool, self.space, self.experimenter = session, pool, space, experimenter
         self.drawings = drawings if drawings is not None else Drawings(pool)
-        self.example_pair = tuple(int(t) for t in session.pairs[-1])  # an example pair of the participant's episode
+        self.example_pair = tuple(int(t) for t in session.pairs[-1])  # example_pair() of the participant's episode
         self._shown_at = 0.0
         self.state = w.HTML()  # hidden: the page's state for tests
         self.message = w.HTML()
@@ -216,11 +223,11 @@ class QueryPage:
 
     def _show_consent(self) -> None:
         self._display("consent", "consent")
-        self.drawings.prepare(self.example_pair, ("Example A", "Example B"))  # drawn while the participant reads
+        self.drawings.prepare(self.example_pair, EXAMPLE_TITLES)  # drawn while the participant reads (or already)
         self.drawings.prepare(self.session.current_sides(), ("A", "B"))
 
     def _show_instructions(self) -> None:
-        self.example[0].value, self.example[1].value = self.drawings.storyboards(self.example_pair, ("Example A", "Example B"))
+        self.example[0].value, self.example[1].value = self.drawings.storyboards(self.example_pair, EXAMPLE_TITLES)
         self._display("instructions", "instructions")
 
     def _show_query(self) -> None:
@@ -338,9 +345,10 @@ class QueryPage:
         self.show(self.session.step)
 
 
-def session_widgets(session: QuerySession, pool, space, experimenter: bool = False, consent: str = CONSENT):
-    """The page's widget for ``session`` (:class:`QueryPage`), for notebook 09."""
-    return QueryPage(session, pool, space, experimenter, consent).widget
+def session_widgets(session: QuerySession, material, experimenter: bool = False):
+    """The page's widget for ``session`` (:class:`QueryPage`) on a
+    :class:`~prefstudy.session.material.PageMaterial`, for notebook 09."""
+    return QueryPage(session, material.pool, material.space, experimenter, material.consent, material.drawings).widget
 
 
 def write_participant_notebook(source: Path, target: Path, strategy: str | None = None, assumed_beta: str | None = None) -> Path:

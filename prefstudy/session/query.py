@@ -45,7 +45,8 @@ def page_settings(config: str, session: str) -> dict:
     it in the kernel's ``QUERY_STRING``): ``config``, ``session`` and ``experimenter``.
 
     In a kernel Voilà pre-started (``--preheat_kernel``, ``make session``'s pool), this is where it
-    waits for its visitor: everything before (the interpreter, the imports) is done ahead."""
+    waits for its visitor: everything before (the interpreter, the imports, notebook 09's
+    :func:`~prefstudy.session.material.page_material`) is done ahead."""
     try:
         from voila.utils import wait_for_request
     except ImportError:  # outside Voilà's environment (a test, a terminal)

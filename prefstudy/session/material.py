@@ -1,0 +1,89 @@
+"""What the participants' page reads before its visitor arrives: the study, its pool and costs,
+the test pairs, the choice model, the consent text, the experimenter's model (started in its
+own process) and the storyboard drawer (matplotlib imported, the instructions' example drawn).
+
+A kernel that Voilà pre-started (``make session``'s pool) builds this while it waits for its
+visitor (notebook 09 calls :func:`page_material` before :func:`~prefstudy.session.query.page_settings`),
+so what is left when they arrive is their own session and its widgets. The material is one
+per (config, assumed β) in a kernel: a URL that names another config than the notebook's
+builds that config's instead.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.artifacts import data_root, load_npz, stage_dir
+from ..core.config import StudyConfig, load_config
+from ..data.dataset import load_choice_model
+from ..data.users import ChoiceModel, beta_label, parse_beta
+from ..evaluation.active import LEARNED_MODEL, QueryPool, test_query_pool
+from ..planning.pool import TrajectoryPool, load_pool
+from ..planning.preferences import PreferenceSpace, preference_space
+from .drawings import Drawings
+from .page import EXAMPLE_TITLES, consent_html, example_pair
+from .query import ModelProcess, learned_selection, model_predictor
+
+
+@dataclass(frozen=True)
+class PageMaterial:
+    """Everything of a page that does not depend on its visitor.
+
+    Attributes:
+        study: the run's config. space: its preference space. pool: its trajectory pool.
+        candidates: the test split's pairs. choice: the users' choice model.
+        assumed_beta: the β the page's exact posterior assumes (None: noise-free).
+        consent: the consent screen's HTML. sessions: the folder of session files.
+        predict: the experimenter's model (a child process), or None when it was not trained.
+        learned: the learned posterior's answer probabilities, for a ``learned_`` strategy.
+        drawings: the storyboard drawer, the instructions' example already drawn.
+    """
+
+    study: StudyConfig
+    space: PreferenceSpace
+    pool: TrajectoryPool
+    candidates: QueryPool
+    choice: ChoiceModel
+    assumed_beta: float | None
+    consent: str
+    sessions: Path
+    predict: ModelProcess | None
+    learned: Any
+    drawings: Drawings
+
+    def session_arguments(self) -> dict:
+        """The keyword arguments of :func:`~prefstudy.session.query.open_session` it supplies."""
+        return {"consent": self.consent, "candidates": self.candidates, "choice": self.choice,
+                "assumed_beta": self.assumed_beta, "predict": self.predict, "learned": self.learned}
+
+
+@functools.cache
+def page_material(config: str, assumed_beta: str, episode: int) -> PageMaterial:
+    """The page's material for ``config`` (a path under the project root, as the URL's
+    ``?config=`` gives it), built once per kernel.
+
+    Args:
+        config: the run's config file. assumed_beta: the β label (``"10"``, ``"none"``).
+        episode: the episode whose example pair the instructions show.
+    """
+    study = load_config(config)
+    space = preference_space(study)
+    pool = load_pool(stage_dir(study.name, "02_trajectory_pool") / "trajectory_pool.json")
+    users = stage_dir(study.name, "03_simulated_users")
+    costs = np.asarray(load_npz(users / "costs.npz")["costs"])
+    candidates = test_query_pool(pool.episode_index, costs, study)
+    beta = parse_beta(assumed_beta)
+    drawings = Drawings(pool)
+    pair = example_pair(candidates, episode)
+    if pair is not None:
+        drawings.prepare(pair, EXAMPLE_TITLES)  # on the drawing thread, which imports matplotlib first
+    return PageMaterial(
+        study=study, space=space, pool=pool, candidates=candidates, choice=load_choice_model(users), assumed_beta=beta,
+        consent=consent_html(config), sessions=data_root() / study.name / "sessions",
+        predict=model_predictor(study, space, pool, stage_dir(study.name, "05_train_model"), LEARNED_MODEL.format(beta_label(beta))),
+        learned=learned_selection(study, candidates), drawings=drawings)
