@@ -5,8 +5,8 @@ own process) and the storyboard drawer (matplotlib imported, the instructions' e
 A kernel that Voilà pre-started (``make session``'s pool) builds this while it waits for its
 visitor (notebook 09 calls :func:`page_material` before :func:`~prefstudy.session.query.page_settings`),
 so what is left when they arrive is their own session and its widgets. The material is one
-per (config, assumed β) in a kernel: a URL that names another config than the notebook's
-builds that config's instead.
+per (config, assumed β, episode) in a kernel: a URL that names another config than the
+notebook's builds that config's instead.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import numpy as np
 
 from ..core.artifacts import data_root, load_npz, stage_dir
 from ..core.config import StudyConfig, load_config
+from ..core.errors import PrefstudyError
 from ..data.dataset import load_choice_model
 from ..data.users import ChoiceModel, beta_label, parse_beta
 from ..evaluation.active import LEARNED_MODEL, QueryPool, test_query_pool
@@ -87,3 +88,13 @@ def page_material(config: str, assumed_beta: str, episode: int) -> PageMaterial:
         consent=consent_html(config), sessions=data_root() / study.name / "sessions",
         predict=model_predictor(study, space, pool, stage_dir(study.name, "05_train_model"), LEARNED_MODEL.format(beta_label(beta))),
         learned=learned_selection(study, candidates), drawings=drawings)
+
+
+def page_material_ahead(config: str, assumed_beta: str, episode: int) -> PageMaterial | None:
+    """:func:`page_material` of the notebook's own config, before the visitor arrives; None
+    when it cannot be read (the visitor's URL may name another config, and the error, if it is
+    theirs, is raised when their material is read)."""
+    try:
+        return page_material(config, assumed_beta, episode)
+    except PrefstudyError:
+        return None
