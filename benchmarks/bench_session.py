@@ -107,7 +107,13 @@ def warm_pool(pid: int, size: int, timeout_s: float = 300) -> None:
 
 
 def summary(name: str, values: list[float]) -> str:
-    return f"{name}: median {np.median(values):.2f} s, 95th percentile {np.percentile(values, 95):.2f} s (n = {len(values)})"
+    """Median and 95th percentile of the values measured (a visit that never got there has NaN: counted apart)."""
+    measured = [v for v in values if np.isfinite(v)]
+    missing = f"; {len(values) - len(measured)} never got there" if len(measured) < len(values) else ""
+    if not measured:
+        return f"{name}: none measured (n = {len(values)}{missing})"
+    return (f"{name}: median {np.median(measured):.2f} s, 95th percentile {np.percentile(measured, 95):.2f} s "
+            f"(n = {len(measured)}{missing})")
 
 
 def main() -> None:
