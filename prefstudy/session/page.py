@@ -108,6 +108,7 @@ ELSEWHERE = ("<h2>This session continues in another window</h2><p>Your answers s
 FINISHED = "<h3 class='finished'>Thank you! You can close this page now.</h3>"
 SCREENS = ("consent", "instructions", "query", "state", "reveal", "finished", "elsewhere")
 BIG_BUTTON = {"width": "220px", "height": "46px"}
+PICTURE = {"width": "49.5%", "height": "auto"}
 EXAMPLE_TITLES = ("Example A", "Example B")
 
 
@@ -115,7 +116,6 @@ def example_pair(candidates, episode: int) -> tuple[int, int] | None:
     """The instructions' example: the last test pair of ``episode`` (None when it has none)."""
     ids = np.flatnonzero(candidates.episode == episode)
     return None if not len(ids) else (int(candidates.pairs[ids[-1]][0]), int(candidates.pairs[ids[-1]][1]))
-PICTURE = {"width": "49.5%", "height": "auto"}
 
 
 class QueryPage:
