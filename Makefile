@@ -28,16 +28,16 @@ BUILD := $(VENV)/.torch-build
 UV := $(VENV)/bin/uv
 
 # (Re)create the environment when it is missing, a lock or pyproject.toml changed, or TORCH changed.
-$(STAMP): environment.lock environment-nodeps.lock pyproject.toml $(if $(filter-out $(shell cat $(BUILD) 2>/dev/null),$(TORCH)),FORCE)
+$(STAMP): environment.lock environment-excludes.txt environment-nodeps.lock pyproject.toml $(if $(filter-out $(shell cat $(BUILD) 2>/dev/null),$(TORCH)),FORCE)
 	@case "$(TORCH)" in local|cpu|cuda) ;; *) echo "make env: TORCH=$(TORCH) is not a build; use TORCH=local, cpu or cuda"; exit 2;; esac
 	@test -x $(PY) || python3 -m venv $(VENV)
 	@test -x $(UV) || $(PY) -m pip install -q uv==0.13.15 $(QUIET)  # uv installs the lock in seconds where pip takes minutes
 ifeq ($(TORCH),local)
-	$(UV) pip install --python $(PY) -q $$($(PY) tools/uv_sources.py) -r environment.lock
+	$(UV) pip install --python $(PY) -q --compile-bytecode $$($(PY) tools/uv_sources.py) --excludes environment-excludes.txt -r environment.lock
 else
 	grep -v '^torch==' environment.lock > $(VENV)/lock-without-torch.txt
 	$(UV) pip install --python $(PY) -q torch==$(TORCH_VERSION)$(if $(filter cpu,$(TORCH)),+cpu) --index-url $(TORCH_INDEX_$(TORCH))
-	$(UV) pip install --python $(PY) -q $$($(PY) tools/uv_sources.py) -r $(VENV)/lock-without-torch.txt
+	$(UV) pip install --python $(PY) -q --compile-bytecode $$($(PY) tools/uv_sources.py) --excludes environment-excludes.txt -r $(VENV)/lock-without-torch.txt
 endif
 	$(PY) -m pip install -q --no-deps --require-hashes -r environment-nodeps.lock $(QUIET)
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e . $(QUIET)
@@ -121,4 +121,4 @@ bench: $(STAMP)
 
 # Regenerate environment.lock from requirements.in (with the uv that make env installs).
 lock:
-	$(UV) pip compile requirements.in --python-version 3.11 --no-header -o environment.lock
+	$(UV) pip compile requirements.in --excludes environment-excludes.txt --python-version 3.11 --no-header -o environment.lock
