@@ -4,8 +4,9 @@ import torch
 
 from prefstudy.core.config import DatasetConfig, StudyConfig, TrainingConfig
 from prefstudy.core.errors import ArtifactError
+from prefstudy.learning.examples import Examples
 from prefstudy.learning.model import head_losses, pool_tensors
-from prefstudy.learning.train import Examples, GridPoint, build_model, load_checkpoint, predict, train_one
+from prefstudy.learning.train import GridPoint, build_model, load_checkpoint, predict, train_one
 from prefstudy.planning.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode, habitat_solution
 from prefstudy.planning.trajectory import replay
 
@@ -181,7 +182,7 @@ def test_shared_first_layer_equals_the_current_forward_in_loss_and_gradients():
 
 
 def test_sampling_by_sequence_visits_every_example_once_in_whole_sequences(tmp_path):
-    from prefstudy.learning.train import BatchPlan
+    from prefstudy.learning.examples import BatchPlan
 
     data, _ = tiny_examples()
     sequence = np.repeat(np.arange(8), 4)  # 8 sequences of 4 examples

@@ -18,7 +18,7 @@ from .children import RUNNER_ENV
 from .runner import REPORT_NOTEBOOK, RUNS_ROOT, _interrupted_status, execute_stage, run_chain, terminate_as_interrupt
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m prefstudy")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="execute the notebook chain with papermill")
@@ -55,55 +55,74 @@ def main(argv: list[str] | None = None) -> int:
     report.add_argument("--publish", action="store_true", help="copy the executed notebook back to notebooks/")
     report.add_argument("--runs-dir", type=Path, default=RUNS_ROOT)
     report.add_argument("--cell-timeout", type=int, default=600)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _sessions(args: argparse.Namespace) -> None:
+    if args.action == "export":
+        from ..session.study import export_sessions
+
+        if args.config is None:
+            raise PrefstudyError("sessions export: give the study's --config (e.g. configs/default.yaml)")
+        out, counts = export_sessions(load_config(args.config), args.out, args.include_incomplete, args.include_experimenter)
+        print(f"wrote {out}: " + ", ".join(f"{n} {what}" for what, n in counts.items()))
+        return
+    from ..session.page import consent_html, write_participant_notebook
+
+    if args.config is not None:  # a consent text that cannot be shown fails here, not in a participant's page
+        load_config(args.config)
+        consent_html(args.config)
+    out = args.out or RUNS_ROOT / "session" / "09_query_session.ipynb"
+    print(f"wrote {write_participant_notebook(PROJECT_ROOT / 'notebooks/09_query_session.ipynb', out, args.strategy, args.assumed_beta)}")
+
+
+def _scaling(args: argparse.Namespace) -> None:
+    from ..evaluation.scaling import SCALING_CONFIGS, SCALING_CSV, write_scaling
+
+    table, kept = write_scaling(sorted(PROJECT_ROOT.glob(SCALING_CONFIGS)))
+    if table.empty:
+        raise PrefstudyError(f"no scaling run has data here and {SCALING_CSV} is missing: train one with "
+                             "python -m prefstudy sweep --config configs/scaling_m30k_default_p60.yaml --to 05")
+    where = SCALING_CSV.relative_to(PROJECT_ROOT)
+    print(f"wrote {where} and its figure: {len(table) - len(kept)} rows from the data here, "
+          f"{len(kept)} from the committed CSV (their data are absent here{': ' + ', '.join(kept) if kept else ''})")
+
+
+def _report(args: argparse.Namespace) -> None:
+    from .publish import publish_notebook
+
+    notebook = PROJECT_ROOT / "notebooks" / REPORT_NOTEBOOK
+    executed = args.runs_dir / "report" / REPORT_NOTEBOOK
+    print(f"running {REPORT_NOTEBOOK}", flush=True)
+    execute_stage(notebook, executed, Path("configs/default.yaml"), args.cell_timeout)
+    print(f"executed: {executed}")
+    if args.publish:
+        publish_notebook(executed, notebook)
+
+
+def _execute(args: argparse.Namespace) -> None:
+    die_with_parent(int(os.environ.get(RUNNER_ENV, "0")) or None)  # the runner's pid
+    os.environ[PARENT_ENV] = str(os.getpid())  # the kernel dies with this process in turn
+    execute_stage(args.notebook, args.output, args.config, args.timeout, None if args.model is None else {"model": args.model})
+
+
+def _run(args: argparse.Namespace) -> None:
+    signal.signal(signal.SIGTERM, terminate_as_interrupt)
+    run_models = None
+    if args.command == "sweep":
+        from .sweep import ray_stage  # Ray is imported only for a sweep
+
+        run_models = functools.partial(ray_stage, address=args.address)
+    run_chain(args.config, args.start, args.stop, args.force, args.publish, args.runs_dir, args.cell_timeout, run_models)
+
+
+COMMANDS = {"run": _run, "sweep": _run, "execute": _execute, "sessions": _sessions, "scaling": _scaling, "report": _report}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     try:
-        if args.command == "sessions" and args.action == "export":
-            from ..session.study import export_sessions
-
-            if args.config is None:
-                raise PrefstudyError("sessions export: give the study's --config (e.g. configs/default.yaml)")
-            out, counts = export_sessions(load_config(args.config), args.out, args.include_incomplete, args.include_experimenter)
-            print(f"wrote {out}: " + ", ".join(f"{n} {what}" for what, n in counts.items()))
-        elif args.command == "sessions":
-            from ..session.page import consent_html, write_participant_notebook
-
-            if args.config is not None:  # a consent text that cannot be shown fails here, not in a participant's page
-                load_config(args.config)
-                consent_html(args.config)
-            out = args.out or RUNS_ROOT / "session" / "09_query_session.ipynb"
-            print(f"wrote {write_participant_notebook(PROJECT_ROOT / 'notebooks/09_query_session.ipynb', out, args.strategy, args.assumed_beta)}")
-        elif args.command == "scaling":
-            from ..evaluation.scaling import SCALING_CONFIGS, SCALING_CSV, write_scaling
-
-            table, kept = write_scaling(sorted(PROJECT_ROOT.glob(SCALING_CONFIGS)))
-            if table.empty:
-                raise PrefstudyError(f"no scaling run has data here and {SCALING_CSV} is missing: train one with "
-                                     "python -m prefstudy sweep --config configs/scaling_m30k_default_p60.yaml --to 05")
-            where = SCALING_CSV.relative_to(PROJECT_ROOT)
-            print(f"wrote {where} and its figure: {len(table) - len(kept)} rows from the data here, "
-                  f"{len(kept)} from the committed CSV (their data are absent here{': ' + ', '.join(kept) if kept else ''})")
-        elif args.command == "report":
-            from .publish import publish_notebook
-
-            notebook = PROJECT_ROOT / "notebooks" / REPORT_NOTEBOOK
-            executed = args.runs_dir / "report" / REPORT_NOTEBOOK
-            print(f"running {REPORT_NOTEBOOK}", flush=True)
-            execute_stage(notebook, executed, Path("configs/default.yaml"), args.cell_timeout)
-            print(f"executed: {executed}")
-            if args.publish:
-                publish_notebook(executed, notebook)
-        elif args.command == "execute":
-            die_with_parent(int(os.environ.get(RUNNER_ENV, "0")) or None)  # the runner's pid
-            os.environ[PARENT_ENV] = str(os.getpid())  # the kernel dies with this process in turn
-            execute_stage(args.notebook, args.output, args.config, args.timeout, None if args.model is None else {"model": args.model})
-        else:
-            signal.signal(signal.SIGTERM, terminate_as_interrupt)
-            run_models = None
-            if args.command == "sweep":
-                from .sweep import ray_stage  # Ray is imported only for a sweep
-
-                run_models = functools.partial(ray_stage, address=args.address)
-            run_chain(args.config, args.start, args.stop, args.force, args.publish, args.runs_dir, args.cell_timeout, run_models)
+        COMMANDS[args.command](args)
     except PrefstudyError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -146,7 +146,7 @@ class TrainingConfig:
     exact posterior's marginals, an option), and beta_train ``none``, ``10``, ``1``, ``0.5``
     (any beta of ``users.betas``). ``sampling``: batches of independent ``examples`` (the
     paper's) or of whole query ``sequences`` (every example of each drawn sequence; see
-    :class:`prefstudy.learning.train.BatchPlan`). Early stopping: ``patience`` successive evaluations without
+    :class:`prefstudy.learning.examples.BatchPlan`). Early stopping: ``patience`` successive evaluations without
     a better validation score, one evaluation every ``eval_every`` of an epoch on a random
     ``val_sample`` of the validation split; ``selection`` is that score and picks the grid
     point: ``loss`` (the paper's) or ``tpr`` (validation TPR with users at the model's

@@ -21,7 +21,6 @@ import dataclasses
 import hashlib
 import io
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -32,79 +31,8 @@ import torch
 from ..core.artifacts import atomic_write_bytes
 from ..core.config import SCHEDULING_KEYS, StudyConfig, TrainingConfig
 from ..core.errors import ArtifactError, ConfigError
+from .examples import BatchPlan, Examples
 from .model import ARCHITECTURES, ModelConfig, PoolTensors, PreferenceNet, UncertaintyWeights, head_losses
-
-
-@dataclass(frozen=True)
-class Examples:
-    """Inputs and targets of one split.
-
-    Attributes:
-        queries: shape (M, L, 2) trajectory ids. choices: shape (M, L).
-        targets: N arrays, array n of shape (M, |P^n|) (one-hot or a PMF).
-        values: shape (M, N), the true sub-preference values (for selection by TPR).
-        sequence: shape (M,), each example's sequence; derived from ``queries``, so not part
-            of the fingerprint.
-    """
-
-    queries: np.ndarray
-    choices: np.ndarray
-    targets: list[np.ndarray]
-    values: np.ndarray
-    sequence: np.ndarray | None = None  # shape (M,), each example's query sequence (for sampling by sequence)
-
-    def __len__(self) -> int:
-        return len(self.choices)
-
-    def fingerprint(self) -> str:
-        """SHA-256 of every input and target (a checkpoint resumes only on the same data)."""
-        digest = hashlib.sha256()
-        for array in (self.queries, self.choices, *self.targets, self.values):
-            digest.update(np.ascontiguousarray(array).tobytes())
-        return digest.hexdigest()
-
-    def batch(self, index: np.ndarray, device: str) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
-        q = torch.as_tensor(np.asarray(self.queries[index], dtype=np.int64), device=device)
-        c = torch.as_tensor(np.asarray(self.choices[index], dtype=np.int64), device=device)
-        t = [torch.as_tensor(np.asarray(h[index], dtype=np.float32), device=device) for h in self.targets]
-        return q, c, t
-
-
-class BatchPlan:
-    """Which examples make each training batch (``training.sampling``).
-
-    ``examples``: a permutation of the examples, cut into batches (independent draws).
-    ``sequences``: a permutation of the query sequences; each batch holds every example of
-    ``batch_size // group`` whole sequences (group: examples per sequence, all the split's
-    preferences answering it at beta_train). An epoch still visits every example once and the
-    expected gradient is the same, but the examples of a batch share their queries, so its
-    gradient varies more than one of independent draws — and the paper architecture's first
-    layer can be computed once per sequence (:meth:`PreferenceNet.forward_shared`).
-    """
-
-    def __init__(self, data: Examples, batch_size: int, sampling: str) -> None:
-        self.sampling = sampling
-        if sampling == "sequences":
-            if data.sequence is None:
-                raise ValueError("sampling by sequences needs each example's sequence")
-            order = np.argsort(np.asarray(data.sequence), kind="stable")
-            _, starts, counts = np.unique(np.asarray(data.sequence)[order], return_index=True, return_counts=True)
-            self.order, self.starts, self.counts = order, starts, counts
-            self.per_batch = max(1, batch_size // int(counts.max()))
-            self.units = len(starts)
-        else:
-            self.per_batch, self.units = batch_size, len(data)
-
-    @property
-    def steps_per_epoch(self) -> int:
-        return math.ceil(self.units / self.per_batch)
-
-    def batch(self, perm: np.ndarray, position: int) -> np.ndarray:
-        """The example ids of batch ``position`` of an epoch whose units are permuted by ``perm``."""
-        units = perm[position * self.per_batch : (position + 1) * self.per_batch]
-        if self.sampling != "sequences":
-            return units
-        return np.concatenate([self.order[self.starts[u] : self.starts[u] + self.counts[u]] for u in units])
 
 
 @dataclass(frozen=True)
@@ -163,7 +91,7 @@ CHECKPOINT_FORMAT = 2  # 2: every rule's kept state (a format-1 checkpoint is no
 # the sources whose code decides what a run learns (the network, the loss, the loop); a change in
 # any of them makes a checkpoint another run's. training_stage.py only feeds and reads runs: its
 # data enter the key through the fingerprints
-TRAINING_SOURCES: tuple[Path, ...] = (Path(__file__).with_name("model.py"), Path(__file__))
+TRAINING_SOURCES: tuple[Path, ...] = (Path(__file__).with_name("model.py"), Path(__file__).with_name("examples.py"), Path(__file__))
 
 
 def training_code_hash() -> str:
@@ -269,6 +197,165 @@ def load_checkpoint(path: Path) -> dict:
         raise ArtifactError(f"{path}: checkpoint is damaged ({type(error).__name__}); delete it to train this run from the start") from None
 
 
+@dataclass
+class TrainingProgress:
+    """How far a run has come: what its checkpoint keeps besides the tensors' states (plain
+    values and dicts, so that a checkpoint pickles no class of this module).
+
+    Attributes:
+        step: optimiser steps taken.
+        kept: per rule of :data:`SELECTION_RULES`, the best evaluation so far (the fields of
+            :class:`KeptState`).
+        evaluations_without_gain: evaluations in a row that did not beat ``kept`` under
+            ``training.selection`` (early stopping's counter).
+        history: one record per evaluation: step, epoch, train_loss, val_loss, val_tpr.
+        perm: this epoch's permutation of the batch units.
+        done: early stopping or the step limit reached.
+        loss_since_evaluation: the sum of the training losses since the last evaluation.
+    """
+
+    step: int = 0
+    kept: dict[str, dict] = dataclasses.field(default_factory=dict)
+    evaluations_without_gain: int = 0
+    history: list[dict] = dataclasses.field(default_factory=list)
+    perm: np.ndarray | None = None
+    done: bool = False
+    loss_since_evaluation: float = 0.0
+
+
+@dataclass
+class _Run:
+    """One run's moving parts: the network, its loss weights, the optimiser, the training and
+    validation generators, and its progress."""
+
+    model: PreferenceNet
+    weights: UncertaintyWeights
+    optimizer: torch.optim.Optimizer
+    rng: np.random.Generator
+    val_rng: np.random.Generator
+    progress: TrainingProgress
+
+    def checkpoint(self, key: str) -> dict:
+        return {"key": key, "model": self.model.state_dict(), "weights": self.weights.state_dict(), "optimizer": self.optimizer.state_dict(),
+                "rng": self.rng.bit_generator.state, "val_rng": self.val_rng.bit_generator.state,
+                "torch_rng": torch.get_rng_state(), "state": vars(self.progress)}
+
+    def restore(self, saved: dict) -> None:
+        self.model.load_state_dict(saved["model"])
+        self.weights.load_state_dict(saved["weights"])
+        self.optimizer.load_state_dict(saved["optimizer"])
+        self.rng.bit_generator.state = saved["rng"]
+        self.val_rng.bit_generator.state = saved["val_rng"]
+        torch.set_rng_state(saved["torch_rng"])
+        self.progress = TrainingProgress(**saved["state"])
+
+
+@dataclass(frozen=True)
+class _Schedule:
+    """When a run evaluates and stops, in optimiser steps, and how many validation examples each
+    evaluation samples."""
+
+    plan: BatchPlan
+    eval_interval: int
+    max_steps: int
+    val_sample: int
+
+    @classmethod
+    def of(cls, t: TrainingConfig, train: Examples, val: Examples, point: GridPoint, architecture: str) -> _Schedule:
+        plan = BatchPlan(train, point.batch_size, t.sampling)
+        epoch = plan.steps_per_epoch
+        return cls(plan, max(1, round(t.eval_every * epoch)), max(1, round(t.max_epochs_by_architecture.get(architecture, t.max_epochs) * epoch)),
+                   max(1, round(t.val_sample * len(val))))
+
+    def evaluates_at(self, step: int) -> bool:
+        return step % self.eval_interval == 0 or step >= self.max_steps
+
+
+def _new_run(config: StudyConfig, point: GridPoint, pool: PoolTensors, head_sizes: tuple[int, ...], seed: int, architecture: str) -> _Run:
+    t = config.training
+    torch.manual_seed(seed)
+    model = build_model(config, head_sizes, pool, architecture).to(t.device)
+    weights = UncertaintyWeights(len(head_sizes)).to(t.device)
+    # weight decay would pull the log-variances to 0 (alpha = 1): it applies to the network only
+    optimizer = torch.optim.AdamW([{"params": list(model.parameters()), "weight_decay": t.weight_decay},
+                                   {"params": list(weights.parameters()), "weight_decay": 0.0}], lr=point.learning_rate)
+    return _Run(model, weights, optimizer, np.random.default_rng(np.random.SeedSequence([seed, 6, 0])),
+                np.random.default_rng(np.random.SeedSequence([seed, 6, 1])), TrainingProgress())
+
+
+def checkpoint_key(config: StudyConfig, point: GridPoint, pool: PoolTensors, train: Examples, val: Examples,
+                   head_sizes: tuple[int, ...], seed: int, architecture: str) -> str:
+    """What a checkpoint must carry to be resumed: the same code, training config, grid point,
+    seed and data. Scheduling keys and the grid's other points (this run is ``point``) do not
+    change a run."""
+    identity = {k: v for k, v in dataclasses.asdict(config.training).items() if k not in (*SCHEDULING_KEYS, "batch_sizes", "learning_rates")}
+    return json.dumps([identity, dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(), pool_fingerprint(pool),
+                       training_code_hash(), list(head_sizes), architecture, CHECKPOINT_FORMAT], sort_keys=True)
+
+
+def _resume(run: _Run, checkpoint: Path, key: str) -> None:
+    saved = load_checkpoint(checkpoint) if checkpoint.exists() else None
+    if saved is None:
+        return
+    if saved.get("key") != key:
+        print(f"{checkpoint.name}: written by another run (code, data or settings differ): training from the start")
+        return
+    run.restore(saved)
+    print(f"{checkpoint.name}: resumed at step {run.progress.step} ({len(run.progress.history)} evaluations done)")
+
+
+def _train_step(run: _Run, plan: BatchPlan, pool: PoolTensors, train: Examples, forward: Callable, t: TrainingConfig) -> None:
+    progress = run.progress
+    position = progress.step % plan.steps_per_epoch
+    if position == 0 or progress.perm is None:
+        progress.perm = run.rng.permutation(plan.units)
+    q, c, targets = train.batch(plan.batch(progress.perm, position), t.device)
+    run.model.train()
+    # bf16: the forward's matmuls and LSTM in bfloat16; the losses from fp32 logits
+    with torch.autocast(device_type=t.device, dtype=torch.bfloat16, enabled=t.precision == "bf16"):
+        logits = forward(pool, q, c)
+    loss = run.weights(head_losses([z.float() for z in logits], targets))
+    run.optimizer.zero_grad()
+    loss.backward()
+    run.optimizer.step()
+    progress.step += 1
+    progress.loss_since_evaluation += float(loss.detach())
+
+
+def _keep_best(run: _Run, metrics: dict[str, float], epoch: float, selection: str) -> None:
+    """Each rule keeps its best state (so that notebook 05 can show what each picks); the
+    configured rule's counts the evaluations without gain."""
+    progress = run.progress
+    for rule in SELECTION_RULES:
+        kept = progress.kept.get(rule)
+        if kept is None or selection_score(metrics, rule) < selection_score({"loss": kept["val_loss"], "tpr": kept["val_tpr"]}, rule):
+            progress.kept[rule] = {"step": progress.step, "epoch": epoch, "val_loss": metrics["loss"], "val_tpr": metrics["tpr"],
+                                   "state": copy.deepcopy(run.model.state_dict()), "weights": copy.deepcopy(run.weights.state_dict())}
+            if rule == selection:
+                progress.evaluations_without_gain = 0
+        elif rule == selection:
+            progress.evaluations_without_gain += 1
+
+
+def _evaluate(run: _Run, schedule: _Schedule, pool: PoolTensors, val: Examples, t: TrainingConfig) -> dict:
+    """Validate on a fresh sample, keep the best states, record the evaluation and decide
+    whether the run is done; returns the record."""
+    progress = run.progress
+    run.model.eval()
+    sample = np.sort(run.val_rng.choice(len(val), size=schedule.val_sample, replace=False))
+    metrics = validation_metrics(run.model, pool, val, sample, t.device)
+    epoch = progress.step / schedule.plan.steps_per_epoch
+    _keep_best(run, metrics, epoch, t.selection)
+    # the mean over the steps since the previous evaluation: the last one may be fewer than eval_interval
+    since = progress.step - (progress.history[-1]["step"] if progress.history else 0)
+    record = {"step": progress.step, "epoch": epoch, "train_loss": progress.loss_since_evaluation / since,
+              "val_loss": metrics["loss"], "val_tpr": metrics["tpr"]}
+    progress.history.append(record)
+    progress.loss_since_evaluation = 0.0
+    progress.done = progress.evaluations_without_gain >= t.patience or progress.step >= schedule.max_steps
+    return record
+
+
 def train_one(
     config: StudyConfig,
     point: GridPoint,
@@ -288,89 +375,25 @@ def train_one(
     """
     t = config.training
     check_precision(t)
-    device = t.device
     torch.set_num_threads(t.threads)
     # deterministic kernels on the CPU; on CUDA, enforcing them makes cuBLAS/cuDNN LSTMs raise
-    torch.use_deterministic_algorithms(device == "cpu")
-    torch.manual_seed(seed)
-    model = build_model(config, head_sizes, pool, architecture).to(device)
-    weights = UncertaintyWeights(len(head_sizes)).to(device)
-    # weight decay would pull the log-variances to 0 (alpha = 1): it applies to the network only
-    optimizer = torch.optim.AdamW([{"params": list(model.parameters()), "weight_decay": t.weight_decay},
-                                   {"params": list(weights.parameters()), "weight_decay": 0.0}], lr=point.learning_rate)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 6, 0]))
-    val_rng = np.random.default_rng(np.random.SeedSequence([seed, 6, 1]))
-    plan = BatchPlan(train, point.batch_size, t.sampling)
-    steps_per_epoch = plan.steps_per_epoch
-    forward = model.forward_shared if t.sampling == "sequences" and architecture == "concat" else model.forward
-    eval_interval = max(1, round(t.eval_every * steps_per_epoch))
-    max_steps = max(1, round(t.max_epochs_by_architecture.get(architecture, t.max_epochs) * steps_per_epoch))
-    sample = max(1, round(t.val_sample * len(val)))
-    state = {"step": 0, "kept": {}, "bad": 0, "history": [], "perm": None, "done": False, "running": 0.0}
-    # a checkpoint resumes only the run that wrote it: same code, training config, grid point, seed and
-    # data; scheduling keys and the grid's other points (this one is ``point``) do not change this run
-    identity = {k: v for k, v in dataclasses.asdict(t).items() if k not in (*SCHEDULING_KEYS, "batch_sizes", "learning_rates")}
-    key = json.dumps([identity, dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(), pool_fingerprint(pool),
-                      training_code_hash(), list(head_sizes), architecture, CHECKPOINT_FORMAT], sort_keys=True)
-    saved = load_checkpoint(checkpoint) if checkpoint.exists() else None
-    if saved is not None and saved.get("key") != key:
-        print(f"{checkpoint.name}: written by another run (code, data or settings differ): training from the start")
-    if saved is not None and saved.get("key") == key:
-        model.load_state_dict(saved["model"])
-        weights.load_state_dict(saved["weights"])
-        optimizer.load_state_dict(saved["optimizer"])
-        rng.bit_generator.state = saved["rng"]
-        val_rng.bit_generator.state = saved["val_rng"]
-        torch.set_rng_state(saved["torch_rng"])
-        state = saved["state"]
-        print(f"{checkpoint.name}: resumed at step {state['step']} ({len(state['history'])} evaluations done)")
-    pool = PoolTensors(*(x.to(device) if x is not None else None for x in (pool.actions, pool.args, pool.states, pool.lengths)))
-    while not state["done"]:
-        position = state["step"] % steps_per_epoch
-        if position == 0 or state["perm"] is None:
-            state["perm"] = rng.permutation(plan.units)
-        index = plan.batch(state["perm"], position)
-        q, c, targets = train.batch(index, device)
-        model.train()
-        # bf16: the forward's matmuls and LSTM in bfloat16; the losses from fp32 logits
-        with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=t.precision == "bf16"):
-            logits = forward(pool, q, c)
-        loss = weights(head_losses([z.float() for z in logits], targets))
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        state["step"] += 1
-        state["running"] += float(loss.detach())
-        if state["step"] % eval_interval == 0 or state["step"] >= max_steps:
-            model.eval()
-            metrics = validation_metrics(model, pool, val, np.sort(val_rng.choice(len(val), size=sample, replace=False)), device)
-            epoch = state["step"] / steps_per_epoch
-            # both rules keep their best state, so that notebook 05 can show what each picks; plain
-            # dicts in the checkpoint (a pickled class would tie it to this module's path)
-            for rule in SELECTION_RULES:
-                kept = state["kept"].get(rule)
-                if kept is None or selection_score(metrics, rule) < selection_score({"loss": kept["val_loss"], "tpr": kept["val_tpr"]}, rule):
-                    state["kept"][rule] = {"step": state["step"], "epoch": epoch, "val_loss": metrics["loss"], "val_tpr": metrics["tpr"],
-                                           "state": copy.deepcopy(model.state_dict()), "weights": copy.deepcopy(weights.state_dict())}
-                    if rule == t.selection:
-                        state["bad"] = 0
-                elif rule == t.selection:
-                    state["bad"] += 1
-            # the mean over the steps since the previous evaluation: the last one may be fewer than eval_interval
-            since = state["step"] - (state["history"][-1]["step"] if state["history"] else 0)
-            record = {"step": state["step"], "epoch": epoch, "train_loss": state["running"] / since,
-                      "val_loss": metrics["loss"], "val_tpr": metrics["tpr"]}
-            state["history"].append(record)
-            state["running"] = 0.0
-            state["done"] = state["bad"] >= t.patience or state["step"] >= max_steps
-            _save(checkpoint, {"key": key, "model": model.state_dict(), "weights": weights.state_dict(), "optimizer": optimizer.state_dict(),
-                               "rng": rng.bit_generator.state, "val_rng": val_rng.bit_generator.state,
-                               "torch_rng": torch.get_rng_state(), "state": state})
+    torch.use_deterministic_algorithms(t.device == "cpu")
+    run = _new_run(config, point, pool, head_sizes, seed, architecture)
+    key = checkpoint_key(config, point, pool, train, val, head_sizes, seed, architecture)
+    _resume(run, checkpoint, key)
+    schedule = _Schedule.of(t, train, val, point, architecture)
+    forward = run.model.forward_shared if t.sampling == "sequences" and architecture == "concat" else run.model.forward
+    pool = PoolTensors(*(x.to(t.device) if x is not None else None for x in (pool.actions, pool.args, pool.states, pool.lengths)))
+    while not run.progress.done:
+        _train_step(run, schedule.plan, pool, train, forward, t)
+        if schedule.evaluates_at(run.progress.step):
+            record = _evaluate(run, schedule, pool, val, t)
+            _save(checkpoint, run.checkpoint(key))
             if on_evaluation is not None:
                 on_evaluation(record)
-    kept = {rule: KeptState(**values) for rule, values in state["kept"].items()}
-    weights.load_state_dict(kept[t.selection].weights)
-    return TrainResult(point, kept[t.selection].state, kept[t.selection].val_loss, state["history"], weights.alphas, kept)
+    kept = {rule: KeptState(**values) for rule, values in run.progress.kept.items()}
+    run.weights.load_state_dict(kept[t.selection].weights)
+    return TrainResult(point, kept[t.selection].state, kept[t.selection].val_loss, run.progress.history, run.weights.alphas, kept)
 
 
 def grid(training: TrainingConfig) -> list[GridPoint]:

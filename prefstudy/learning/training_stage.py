@@ -20,10 +20,10 @@ from ..measures.metrics import correct
 from ..measures.scoring import TestContext, evaluate
 from ..planning.pool import TrajectoryPool
 from ..planning.preferences import PreferenceSpace
+from .examples import Examples
 from .model import PoolTensors, pool_tensors
 from .train import (
     SELECTION_RULES,
-    Examples,
     TrainResult,
     build_model,
     grid,
