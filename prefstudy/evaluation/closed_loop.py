@@ -296,6 +296,39 @@ class ClosedLoop:
     validated: int
 
 
+def _baseline_plans(context, map_ids: np.ndarray, base_ids: np.ndarray, pool_ids: list[np.ndarray], choices: np.ndarray,
+                    pr_rng: np.random.Generator, random_rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """The plans that need no learned model, each of shape (M, episodes): the true preference's,
+    the hard goal's, PR's MAP plan and a random trajectory of the pool."""
+    from ..data.baselines import perfectly_rational
+    from ..data.targets import consistent_mask
+
+    split = context.split
+    true = np.asarray(split.example_preference, dtype=np.int64)
+    plans = {"true preference": map_ids[:, true].T, "hard goal only": np.broadcast_to(base_ids, (len(true), len(pool_ids)))}
+    consistent = consistent_mask(context.codes, np.asarray(split.example_sequence), choices)
+    plans["PR (MAP plan)"] = map_ids[:, perfectly_rational(consistent, pr_rng)].T
+    plans["random trajectory"] = np.stack([ids[random_rng.integers(len(ids), size=len(true))] for ids in pool_ids], axis=1)
+    return plans
+
+
+def _learned_plans(predictors: dict, example_queries: np.ndarray, choices: np.ndarray, beta: float | None, map_ids: np.ndarray,
+                   plans: dict[str, np.ndarray], posteriors: dict[str, np.ndarray]) -> None:
+    """Each learned predictor's answer at ``beta``: a MAP model's plan goes into ``plans``, a
+    posterior into ``posteriors`` (planned both ways by the caller)."""
+    for entry in predictors.values():
+        if entry is None:
+            continue
+        name, predict = entry
+        out = predict(example_queries, choices, beta)
+        if out is None:  # no model trained for this beta
+            continue
+        if out.ndim == 2:
+            posteriors[name] = out
+        else:
+            plans[f"{name} (MAP plan)"] = map_ids[:, out].T
+
+
 def run_closed_loop(context, pool: TrajectoryPool, space: PreferenceSpace, config: StudyConfig, predictors: dict,
                     cache_dir: Path, failed_dir: Path, resolution: int, sample: int, draws: int) -> ClosedLoop:
     """Every predictor's plans for every test user in every episode, judged by the true preference.
@@ -309,9 +342,7 @@ def run_closed_loop(context, pool: TrajectoryPool, space: PreferenceSpace, confi
         resolution: K, posteriors are rounded to multiples of 1/K for the expected-cost plans.
         sample: SymK plans this many expected-cost problems per posterior and beta_eval.
     """
-    from ..data.baselines import perfectly_rational
     from ..data.posterior import exact_posterior, map_preference
-    from ..data.targets import consistent_mask
 
     book = PlanBook.from_pool(pool, space, config.planner.cost_scale)
     validators = episode_validators(pool, space, config)
@@ -326,23 +357,12 @@ def run_closed_loop(context, pool: TrajectoryPool, space: PreferenceSpace, confi
     for b, beta in enumerate(context.levels):
         label = beta_label(beta)
         choices = np.asarray(split.choices(beta))
-        rng = np.random.default_rng(np.random.SeedSequence([config.seed, 5, b]))  # stage 04's PR draws
-        plans = {"true preference": map_ids[:, true].T, "hard goal only": np.broadcast_to(base_ids, (len(true), episodes))}
-        plans["PR (MAP plan)"] = map_ids[:, perfectly_rational(consistent_mask(context.codes, sequence, choices), rng)].T
+        pr_rng = np.random.default_rng(np.random.SeedSequence([config.seed, 5, b]))  # stage 04's PR draws
+        # the random trajectories' draws, then the posteriors' MAP ties and expected-cost samples
         rng = np.random.default_rng(np.random.SeedSequence([config.seed, 8, b]))
-        plans["random trajectory"] = np.stack([ids[rng.integers(len(ids), size=len(true))] for ids in pool_ids], axis=1)
+        plans = _baseline_plans(context, map_ids, base_ids, pool_ids, choices, pr_rng, rng)
         posteriors = {"Bayes-optimal": exact_posterior(queries, sequence, choices, context.costs, beta, context.choice)}
-        for entry in predictors.values():
-            if entry is None:
-                continue
-            name, predict = entry
-            out = predict(example_queries, choices, beta)
-            if out is None:  # no model trained for this beta
-                continue
-            if out.ndim == 2:
-                posteriors[name] = out
-            else:
-                plans[f"{name} (MAP plan)"] = map_ids[:, out].T
+        _learned_plans(predictors, example_queries, choices, beta, map_ids, plans, posteriors)
         for name, posterior in posteriors.items():
             plans[f"{name} (MAP plan)"] = map_ids[:, map_preference(posterior, rng)].T
             ids, sampled = expected_cost_plans(book, round_posterior(posterior, resolution), pool, space, config, validators,

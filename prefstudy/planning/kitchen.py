@@ -196,6 +196,63 @@ def _require(condition: bool, what: str) -> None:
         raise PlanningError(what)
 
 
+def _navigate(state: State, name: str, args: tuple[str, ...], facts: set, here: str) -> float:
+    target = args[0]
+    _require(target in POSITIONS, f"{name}: unknown entity {target!r}")
+    if name == "nav":
+        _require(target not in RECEPTACLES, f"nav: {target} is a receptacle (use nav_to_receptacle)")
+        _require(("holding", target, ROBOT) not in state, f"nav: robot holds {target}")
+        _require(not any(f[0] == "at" and f[1] == target for f in state), f"nav: {target} already placed")
+    else:
+        _require(target in RECEPTACLES, f"{name}: {target} is not a receptacle")
+        if name == "nav_to_receptacle":
+            _require(("in", args[1], target) in state, f"{name}: {args[1]} is not in {target}")
+        else:
+            _require(_holds_no_target(state, target), f"{name}: {target} holds a target object")
+    _require(target != here, f"{name}: robot is already at {target}")
+    facts.discard(("robot_at", here, ROBOT))
+    facts.add(("robot_at", target, ROBOT))
+    return nav_cost(here, target)
+
+
+def _pick(state: State, name: str, args: tuple[str, ...], facts: set, here: str) -> float:
+    obj = args[0]
+    receptacle = containing_receptacle(state, obj)
+    _require(("not_holding", ROBOT) in state, "pick: hand is not empty")
+    _require(receptacle is not None, f"pick: {obj} is in no receptacle")
+    _require(here in (obj, receptacle), f"pick: robot is not at {obj}")
+    _require(is_open(state, receptacle), f"pick: {receptacle} is closed")
+    facts -= {("not_holding", ROBOT), ("in", obj, receptacle)}
+    facts.add(("holding", obj, ROBOT))
+    return STEP_COST
+
+
+def _place(state: State, name: str, args: tuple[str, ...], facts: set, here: str) -> float:
+    obj, goal = args[0], args[1]
+    _require(("holding", obj, ROBOT) in state, f"place: robot does not hold {obj}")
+    _require(goal in GOALS, f"place: {goal} is not a goal entity")
+    _require(here == goal, f"place: robot is not at {goal}")
+    facts.discard(("holding", obj, ROBOT))
+    facts |= {("not_holding", ROBOT), ("at", obj, goal)}
+    return STEP_COST
+
+
+def _open_or_close(state: State, name: str, args: tuple[str, ...], facts: set, here: str) -> float:
+    opening = name.startswith("open")
+    receptacle = args[0]
+    _require(receptacle in RECEPTACLES, f"{name}: unknown receptacle {receptacle!r}")
+    _require(("fridge" in name) == is_fridge(receptacle), f"{name}: wrong receptacle type {receptacle}")
+    _require(here == receptacle, f"{name}: robot is not at {receptacle}")
+    if name.endswith("_by_name"):
+        _require(_holds_no_target(state, receptacle), f"{name}: {receptacle} holds a target object")
+    else:
+        _require(("in", args[1], receptacle) in state, f"{name}: {args[1]} is not in {receptacle}")
+    _require(is_open(state, receptacle) != opening, f"{name}: {receptacle} is already {'open' if opening else 'closed'}")
+    facts.discard(closed_fact(receptacle) if opening else opened_fact(receptacle))
+    facts.add(opened_fact(receptacle) if opening else closed_fact(receptacle))
+    return STEP_COST
+
+
 def apply_action(state: State, action: tuple[str, tuple[str, ...]]) -> tuple[State, float]:
     """Apply one Habitat-vocabulary action; return the next state and the step cost.
 
@@ -207,55 +264,9 @@ def apply_action(state: State, action: tuple[str, tuple[str, ...]]) -> tuple[Sta
     name, args = action
     _require(name in ACTIONS, f"unknown action {name!r}")
     _require(len(args) >= 1 and args[-1] == ROBOT, f"{name}{args}: last argument must be {ROBOT}")
+    effect = _navigate if name.startswith("nav") else {"pick": _pick, "place": _place}.get(name, _open_or_close)
     facts = set(state)
-    here = robot_location(state)
-    cost = STEP_COST
-    if name.startswith("nav"):
-        target = args[0]
-        _require(target in POSITIONS, f"{name}: unknown entity {target!r}")
-        if name == "nav":
-            _require(target not in RECEPTACLES, f"nav: {target} is a receptacle (use nav_to_receptacle)")
-            _require(("holding", target, ROBOT) not in state, f"nav: robot holds {target}")
-            _require(not any(f[0] == "at" and f[1] == target for f in state), f"nav: {target} already placed")
-        else:
-            _require(target in RECEPTACLES, f"{name}: {target} is not a receptacle")
-            if name == "nav_to_receptacle":
-                _require(("in", args[1], target) in state, f"{name}: {args[1]} is not in {target}")
-            else:
-                _require(_holds_no_target(state, target), f"{name}: {target} holds a target object")
-        _require(target != here, f"{name}: robot is already at {target}")
-        facts.discard(("robot_at", here, ROBOT))
-        facts.add(("robot_at", target, ROBOT))
-        cost = nav_cost(here, target)
-    elif name == "pick":
-        obj = args[0]
-        receptacle = containing_receptacle(state, obj)
-        _require(("not_holding", ROBOT) in state, "pick: hand is not empty")
-        _require(receptacle is not None, f"pick: {obj} is in no receptacle")
-        _require(here in (obj, receptacle), f"pick: robot is not at {obj}")
-        _require(is_open(state, receptacle), f"pick: {receptacle} is closed")
-        facts -= {("not_holding", ROBOT), ("in", obj, receptacle)}
-        facts.add(("holding", obj, ROBOT))
-    elif name == "place":
-        obj, goal = args[0], args[1]
-        _require(("holding", obj, ROBOT) in state, f"place: robot does not hold {obj}")
-        _require(goal in GOALS, f"place: {goal} is not a goal entity")
-        _require(here == goal, f"place: robot is not at {goal}")
-        facts.discard(("holding", obj, ROBOT))
-        facts |= {("not_holding", ROBOT), ("at", obj, goal)}
-    else:
-        opening = name.startswith("open")
-        receptacle = args[0]
-        _require(receptacle in RECEPTACLES, f"{name}: unknown receptacle {receptacle!r}")
-        _require(("fridge" in name) == is_fridge(receptacle), f"{name}: wrong receptacle type {receptacle}")
-        _require(here == receptacle, f"{name}: robot is not at {receptacle}")
-        if name.endswith("_by_name"):
-            _require(_holds_no_target(state, receptacle), f"{name}: {receptacle} holds a target object")
-        else:
-            _require(("in", args[1], receptacle) in state, f"{name}: {args[1]} is not in {receptacle}")
-        _require(is_open(state, receptacle) != opening, f"{name}: {receptacle} is already {'open' if opening else 'closed'}")
-        facts.discard(closed_fact(receptacle) if opening else opened_fact(receptacle))
-        facts.add(opened_fact(receptacle) if opening else closed_fact(receptacle))
+    cost = effect(state, name, args, facts, robot_location(state))
     return frozenset(facts), cost
 
 
