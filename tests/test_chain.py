@@ -10,7 +10,7 @@ from prefstudy.chain.stages import STAGES, Stage, is_fresh, variant_names
 from prefstudy.core.artifacts import read_manifest
 from prefstudy.core.config import load_config
 from prefstudy.core.errors import ArtifactError
-from tests.conftest import ROOT, run_chain
+from tests.conftest import PLANNER_CACHE, ROOT, run_chain
 
 
 def test_every_stage_ran_and_recorded_its_summary(smoke_chain, monkeypatch):
@@ -154,3 +154,48 @@ def test_the_experimenter_model_predicts_in_its_own_process_as_in_this_one(smoke
     served.close()
     assert name == here[0] == "compositional_single_1" and preference == here[2]
     assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(marginals, here[1]))
+
+
+OTHER_BETAS = """
+# the smoke run on another noise set
+seed: 0
+episodes: {count: 1, seed: 0}
+planner: {top_k: 2, workers: 2}
+users: {betas: [20, 2], kappa: 1.0}  # kappa is fitted to the paper's PR column, at its betas only
+dataset: {examples: 6000}
+training:
+  embedding: 8
+  hidden: 8
+  choice_embedding: 4
+  mlp: 32
+  batch_sizes: [256]
+  learning_rates: [0.003]
+  max_epochs: 1
+  models: [single_none, single_20, distribution_2, noisy_distribution_20]
+"""
+
+
+def test_the_chain_runs_through_06_on_another_beta_set_and_labels_it_by_its_own(tmp_path):
+    """β labels, orders and columns come from users.betas (here 20 and 2), not from the paper's
+    10, 1, 0.5: Table I's rows and columns, its markdown and its LaTeX."""
+    import shutil
+
+    import pandas as pd
+
+    config = tmp_path / "betas_20_2.yaml"
+    config.write_text(OTHER_BETAS)
+    shutil.copytree(PLANNER_CACHE, tmp_path / "data/planner_cache")
+    result = run_chain(tmp_path, "--to", "06", config=config)
+    assert result.returncode == 0, result.stderr[-3000:]
+    folder = tmp_path / "data/betas_20_2/06_results_table"
+    cells = pd.read_csv(folder / "table1.csv", dtype={"beta_eval": str, "beta_train": str})
+    assert list(dict.fromkeys(cells.beta_eval)) == ["none", "20", "2"]
+    assert list(dict.fromkeys(cells.model))[:8] == ["single_none", "single_20", "single_2", "distribution_none", "distribution_20",
+                                                    "distribution_2", "noisy_distribution_20", "noisy_distribution_2"]
+    trained = cells[cells.model.isin(["single_none", "single_20", "distribution_2", "noisy_distribution_20"])]
+    assert trained.estimate.notna().all() and cells[cells.model == "single_2"].estimate.isna().all()
+    markdown = (folder / "table1.md").read_text()
+    assert "Noisy Distribution‡ β_train=20 | Noisy Distribution‡ β_train=2 | PR" in markdown
+    assert [line.split("|")[2].strip() for line in markdown.splitlines()[2:]] == ["∅", "20", "2"] * 2
+    latex = (folder / "table1.tex").read_text()
+    assert r"$\beta_{eval}=20$" in latex and latex.count(r"\midrule") == 2  # after the header and after the 3 TPR rows

@@ -1,7 +1,7 @@
 import pandas as pd
 
 from prefstudy.evaluation.claims import Cell, Claim, evaluate_claims, paper_claims, verdict
-from prefstudy.evaluation.table import table1_cells, table1_latex, table1_markdown
+from prefstudy.evaluation.table import PAPER_LEVELS, table1_cells, table1_latex, table1_markdown
 from tests.conftest import ROOT
 
 
@@ -34,7 +34,8 @@ def test_verdict_relations():
 
 def test_table1_layout_has_the_papers_rows_and_columns():
     table = rows({("PR", "none"): (0.9, 0.01), ("single_10", "0.5"): (0.25, 0.02)})
-    cells = table1_cells(table)
+    assert len(table1_cells(table)) == 4 * 9  # the levels of the rows, ∅ and 0.5: 2 + 2 + 1 models and 4 baselines
+    cells = table1_cells(table, levels=PAPER_LEVELS)
     assert len(cells) == 8 * 15 and sorted(cells.row.unique()) == list(range(1, 9))
     markdown = table1_markdown(cells)
     assert "| TPR | ∅ |" in markdown and "0.900 [0.890, 0.910]" in markdown and "(8) |" in markdown
@@ -45,3 +46,17 @@ def test_table1_layout_has_the_papers_rows_and_columns():
 def test_readme_embeds_the_default_table_verbatim():
     table = (ROOT / "figures/default/table1.md").read_text()
     assert table.strip() in (ROOT / "README.md").read_text()
+
+
+def test_beta_labels_are_ordered_spelled_and_coloured_from_the_levels_given():
+    from prefstudy.evaluation.figures import beta_colours
+    from prefstudy.evaluation.table import beta_md, beta_order, beta_tex, table1_columns
+
+    assert beta_order(["0.5", "none", "10", "N/A", "1", "10"]) == ["none", "10", "1", "0.5", "N/A"]
+    assert beta_order(["2", "20", "none"]) == ["none", "20", "2"]
+    assert [beta_md(b) for b in ("none", "20", "N/A")] == ["∅", "20", "N/A"]
+    assert [beta_tex(b) for b in ("none", "0.5", "N/A")] == [r"$\emptyset$", "$0.5$", "N/A"]
+    assert beta_colours(PAPER_LEVELS) == {"none": "#222222", "10": "#1f77b4", "1": "#ff7f0e", "0.5": "#2ca02c"}
+    assert list(beta_colours(["2", "none", "20"])) == ["none", "20", "2"]
+    noisy = [c for c in table1_columns(["none", "20", "2"]) if c[0].startswith("Noisy")]
+    assert noisy == [("Noisy Distribution‡", "20", "noisy_distribution_20"), ("Noisy Distribution‡", "2", "noisy_distribution_2")]

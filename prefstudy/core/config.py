@@ -120,16 +120,18 @@ class DatasetConfig:
     replicates: int = field(default=1, metadata=_range(1, 100))
 
 
-BETA_NAMES = ("none", "10", "1", "0.5")
+# The paper's noise levels as labels (its Table I): the default models'. A study's own are its
+# users.betas', and every table and figure takes them from its data.
+PAPER_LEVELS = ("none", "10", "1", "0.5")
 # training keys that schedule work but do not change what a model learns (not part of a stage's
 # or a checkpoint's identity)
 SCHEDULING_KEYS = ("models", "parallel")
 ARCHITECTURES = ("concat", "set", "compositional")
 SUPERVISIONS = ("single", "distribution", "noisy_distribution", "posterior")
 PAPER_MODELS = (
-    *(f"single_{b}" for b in BETA_NAMES),
-    *(f"distribution_{b}" for b in BETA_NAMES),
-    *(f"noisy_distribution_{b}" for b in BETA_NAMES[1:]),
+    *(f"single_{b}" for b in PAPER_LEVELS),
+    *(f"distribution_{b}" for b in PAPER_LEVELS),
+    *(f"noisy_distribution_{b}" for b in PAPER_LEVELS[1:]),
 )
 
 

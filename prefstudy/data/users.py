@@ -115,6 +115,11 @@ def beta_label(beta: float | None) -> str:
     return "none" if beta is None else f"{beta:g}"
 
 
+def beta_levels(betas) -> tuple[str, ...]:
+    """A study's noise levels as labels: the noise-free user's, then ``users.betas``'."""
+    return ("none", *(beta_label(b) for b in betas))
+
+
 def parse_beta(text: str) -> float | None:
     """The inverse of :func:`beta_label`: ``"none"`` is the noise-free user, else a beta > 0.
 

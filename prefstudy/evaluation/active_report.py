@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from .active import LEARNED_STRATEGIES
-from .table import BETA_MD
+from .table import beta_md
 
 
 def _words(strategy: str) -> str:
@@ -30,7 +30,7 @@ def _strategy_lines(tpr: pd.Series, strategies: list[str], queries: int) -> list
     for beta in _matched_betas(tpr.index):
         by = {s: float(tpr[(s, beta, beta)]) for s in strategies if (s, beta, beta) in tpr.index}
         best = max(by, key=by.get)
-        lines.append(f"- **Users at β = {BETA_MD[beta]}:** after {queries} queries the MAP's TPR is "
+        lines.append(f"- **Users at β = {beta_md(beta)}:** after {queries} queries the MAP's TPR is "
                      + ", ".join(f"{_words(s)} {v:.3f}" for s, v in by.items())
                      + f"; the best is {_words(best)} ({by[best] - by.get('random', by[best]):+.3f} against random).")
     return lines
@@ -66,11 +66,11 @@ def _misspecified_lines(tpr: pd.Series, strategies: list[str]) -> list[str]:
         if not changes:
             continue
         text = ", ".join(f"{_words(s)} {wrong:.3f} (right β: {right:.3f})" for s, (right, wrong) in changes.items())
-        lines.append(f"- **Misspecified: users at β = {BETA_MD[beta]}, the robot assuming β = {BETA_MD[assumed]}:** {text}.")
+        lines.append(f"- **Misspecified: users at β = {beta_md(beta)}, the robot assuming β = {beta_md(assumed)}:** {text}.")
         gains = {s: wrong - right for s, (right, wrong) in changes.items()}
         s = max(gains, key=gains.get)
         if gains[s] > 0.05:
-            lines.append(f"  *Surprising:* assuming the wrong β = {BETA_MD[assumed]} lifts {_words(s)} from "
+            lines.append(f"  *Surprising:* assuming the wrong β = {beta_md(assumed)} lifts {_words(s)} from "
                          f"{changes[s][0]:.3f} to {changes[s][1]:.3f}.")
     return lines
 
@@ -123,7 +123,7 @@ def _learned_lines(tpr: pd.Series, matched: pd.DataFrame, last: int, strategies:
         learned = {s: float(tpr[("learned", s, beta, beta)]) for s in strategies if ("learned", s, beta, beta) in tpr.index}
         if "information_gain" not in learned:
             continue
-        text = (f"- **Users at β = {BETA_MD[beta]}, learned posterior:** information gain reaches random's {last}-query "
+        text = (f"- **Users at β = {beta_md(beta)}, learned posterior:** information gain reaches random's {last}-query "
                 f"TPR ({learned['random']:.3f}) {_needed_words(matched, 'learned', beta, last)}, and {learned['information_gain']:.3f} "
                 f"after {last}")
         if ("exact", "information_gain", beta, beta) in tpr.index:
@@ -154,7 +154,7 @@ def _robust_lines(tpr: pd.Series, robust: pd.DataFrame, robust_matched: pd.DataF
             worse = max(drops, key=drops.get)
             verdict = (f" The {worse} posterior loses more ({drops[worse]:+.3f} against {min(drops.values()):+.3f} TPR)."
                        if drops[worse] - min(drops.values()) > 0.01 else " Both change alike (within 0.01).")
-        lines.append(f"- **Two-option Boltzmann users at β = {BETA_MD[beta]}** (information gain, TPR after {last}, "
+        lines.append(f"- **Two-option Boltzmann users at β = {beta_md(beta)}** (information gain, TPR after {last}, "
                      f"three-outcome users → Boltzmann users): {text}.{verdict}")
     return lines
 

@@ -18,7 +18,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from ..core.artifacts import atomic_write_bytes, record_figure
-from .table import BETA_MD, BETA_ORDER
+from .table import beta_md, beta_order
 
 PNG_DPI = 200
 # Text sizes at the printed size (a figure is printed at its figsize).
@@ -27,7 +27,17 @@ STYLE = {"font.size": 9, "axes.titlesize": 10, "axes.labelsize": 9, "xtick.label
 # One colour, marker and line style per strategy, so that lines that coincide stay apart.
 STRATEGY_STYLE = {"random": ("#7f7f7f", "o", "-"), "information_gain": ("#1f77b4", "s", "-"),
                   "volume_removal": ("#d62728", "^", "--"), "disagreement": ("#2ca02c", "v", ":")}
-BETA_COLOURS = {"none": "#222222", "10": "#1f77b4", "1": "#ff7f0e", "0.5": "#2ca02c"}
+# The noise-free user's colour, then matplotlib's tab10 (without its grey, the random strategy's)
+# for the β of a figure from the least noise down.
+NOISE_FREE_COLOUR = "#222222"
+BETA_PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf")
+
+
+def beta_colours(labels) -> dict[str, str]:
+    """One colour per β label of ``labels`` (a study's levels): ∅ near-black, then
+    :data:`BETA_PALETTE` in :func:`~prefstudy.evaluation.table.beta_order`."""
+    noisy = [b for b in beta_order(labels) if b != "none"]
+    return {"none": NOISE_FREE_COLOUR, **{b: BETA_PALETTE[i % len(BETA_PALETTE)] for i, b in enumerate(noisy)}}
 
 
 def styled(draw):
@@ -42,7 +52,7 @@ def styled(draw):
 
 def beta_words(label: str, who: str = "β") -> str:
     """"β = ∅", "β = 10", ...: the one way every figure and table writes a noise level."""
-    return f"{who} = {BETA_MD.get(str(label), label)}"
+    return f"{who} = {beta_md(label)}"
 
 
 def save_figure(fig: Figure, path: Path) -> None:
@@ -109,8 +119,9 @@ def group_size_figure(sizes: dict[str, np.ndarray]) -> Figure:
     fig, ax = plt.subplots(figsize=(5.5, 3.0))
     top = max(int(s.max()) for s in sizes.values())
     bins = np.arange(0.5, top + 1.5)
+    colours = beta_colours(sizes)
     for label, s in sizes.items():
-        ax.hist(s, bins=bins, histtype="step", lw=1.5, label=beta_words(label), density=True, color=BETA_COLOURS.get(label))
+        ax.hist(s, bins=bins, histtype="step", lw=1.5, label=beta_words(label), density=True, color=colours[str(label)])
     ax.set_yscale("log")
     ax.set_xlabel("|C_m|: examples with the identical query sequence")
     ax.set_ylabel("fraction of examples")
@@ -207,13 +218,21 @@ def loss_curve_figure(histories: dict[str, pd.DataFrame], result, model: str, ru
 @styled
 def calibration_figure(fits: dict[str, dict], target: dict[tuple[str, str], float], adopted_kind: str) -> Figure:
     """PR's TPR and AOR against kappa per beta, the paper's values, the fitted kappa, and the
-    residuals at the fit: one row per choice model."""
+    residuals at the fit: one row per choice model. Without fits (no β of the paper's PR column
+    in ``users.betas``, kappa given as a number) the figure says so."""
+    if not fits:
+        fig, ax = plt.subplots(figsize=(6, 1.2))
+        ax.axis("off")
+        ax.text(0.5, 0.5, "κ not calibrated: users.betas holds no β of the paper's PR column (10, 1, 0.5);\n"
+                "the config's users.kappa is used as given", ha="center", va="center")
+        return fig
     fig, axes = plt.subplots(len(fits), 3, figsize=(12, 3.3 * len(fits)), squeeze=False)
     for row, (kind, fit) in zip(axes, fits.items()):
         curve = pd.DataFrame(fit["curve"])
+        colours = beta_colours(curve.beta_eval)
         for ax, metric in zip(row[:2], ("TPR", "AOR")):
             for beta, part in curve.groupby("beta_eval", sort=False):
-                colour = BETA_COLOURS.get(beta, "grey")
+                colour = colours[str(beta)]
                 ax.plot(part.kappa, part[metric], color=colour, label=f"ours, {beta_words(beta)}")
                 ax.axhline(target[(metric, beta)], color=colour, ls="--", lw=1)
             ax.axvline(fit["kappa"], color="black", lw=1)
@@ -254,7 +273,7 @@ def active_query_figure(curves: pd.DataFrame, metric: str = "TPR") -> Figure:
     assumed beta, then one per misspecified (users' beta, assumed beta) case; one line per
     strategy with its 95% bootstrap band over sessions."""
     part = curves[curves.metric == metric]
-    matched = [b for b in BETA_ORDER if ((part.beta == b) & (part.assumed == b)).any()]
+    matched = beta_order(part.beta[part.beta == part.assumed])
     wrong = list(dict.fromkeys((b, a) for b, a in zip(part.beta, part.assumed) if a != b))
     panels = [(b, b) for b in matched] + wrong
     fig, axes = plt.subplots(1, len(panels), figsize=(3.1 * len(panels), 3.4), sharey=True, squeeze=False)
@@ -285,7 +304,8 @@ def regret_figure(rows: pd.DataFrame, predictors: list[str]) -> Figure:
         rows: :func:`~prefstudy.evaluation.closed_loop.run_closed_loop`'s rows (model,
             beta_eval, metric, estimate, low, high).
     """
-    betas = [b for b in BETA_ORDER if b in set(rows.beta_eval)]
+    betas = beta_order(rows.beta_eval)
+    colours = beta_colours(betas)
     fig, axes = plt.subplots(1, 2, figsize=(10, 0.42 * len(predictors) + 1.6), sharey=True)
     y = np.arange(len(predictors))
     for ax, metric, label in ((axes[0], "normalised regret", "mean normalised regret (0 = the best plan in the pool)"),
@@ -299,7 +319,7 @@ def regret_figure(rows: pd.DataFrame, predictors: list[str]) -> Figure:
             index = np.array([i for i, _ in found])
             est = np.array([r.estimate for _, r in found])
             err = np.array([[r.estimate - r.low for _, r in found], [r.high - r.estimate for _, r in found]])
-            ax.errorbar(est, y[index] + offset, xerr=err, fmt="o", ms=4, capsize=2, color=BETA_COLOURS[beta],
+            ax.errorbar(est, y[index] + offset, xerr=err, fmt="o", ms=4, capsize=2, color=colours[beta],
                         label=beta_words(beta, "users' β"))
         ax.set_xlabel(label)
         ax.grid(axis="x", alpha=0.3)

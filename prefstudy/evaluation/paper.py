@@ -14,10 +14,10 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from .figures import styled
-from .table import BETA_MD, BETA_ORDER, TABLE1_COLUMNS, estimate_html, number
+from .table import PAPER_LEVELS, TABLE1_COLUMNS, beta_md, estimate_html, learned_models, number
 
 PAPER_TABLE1 = Path(__file__).resolve().parents[1] / "data" / "reference" / "paper_table1.csv"
-PAPER_MODELS = tuple(m for _, _, m in TABLE1_COLUMNS[:11])
+PAPER_MODELS = tuple(learned_models(TABLE1_COLUMNS))  # the paper's 11, at its levels
 
 
 def paper_table1(path: Path = PAPER_TABLE1) -> pd.DataFrame:
@@ -59,9 +59,9 @@ def agreement(versus: pd.DataFrame) -> dict[str, float | int]:
 def versus_html(versus: pd.DataFrame, reading: str, metrics: tuple[str, ...] = ("TPR", "AOR")) -> str:
     """One reading against the paper as an HTML table: a row per model, a column per (metric,
     beta_eval) of ``metrics``; each cell ours with its interval, and below it the paper's value and Δ."""
-    keys = [(m, b) for m in metrics for b in BETA_ORDER]
-    head = ("<tr><th rowspan='2'>model</th>" + "".join(f"<th colspan='4' style='text-align:center'>{m}</th>" for m in metrics)
-            + "</tr><tr>" + "".join(f"<th style='text-align:center'>β_eval = {BETA_MD[b]}</th>" for _, b in keys) + "</tr>")
+    keys = [(m, b) for m in metrics for b in PAPER_LEVELS]
+    head = ("<tr><th rowspan='2'>model</th>" + "".join(f"<th colspan='{len(PAPER_LEVELS)}' style='text-align:center'>{m}</th>" for m in metrics)
+            + "</tr><tr>" + "".join(f"<th style='text-align:center'>β_eval = {beta_md(b)}</th>" for _, b in keys) + "</tr>")
     index = versus.set_index(["model", "metric", "beta_eval"])
     rows = []
     for model in [m for m in (*PAPER_MODELS, "PR") if m in set(versus.model)]:
@@ -91,7 +91,7 @@ def versus_markdown(readings: dict[str, pd.DataFrame]) -> str:
     lines = ["| reading | metric | β_eval | model | ours [95% CI] | paper | Δ |", "|---|---|---|---|---|---|---|"]
     for name, v in readings.items():
         for r in v.itertuples():
-            lines.append(f"| {name} | {r.metric} | {BETA_MD[r.beta_eval]} | {r.model} | {number(r.ours)} "
+            lines.append(f"| {name} | {r.metric} | {beta_md(r.beta_eval)} | {r.model} | {number(r.ours)} "
                          f"[{number(r.low)}, {number(r.high)}] | {r.paper:.2f} | {r.delta:+.3f} |")
     return "\n".join(lines) + "\n"
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from .table import BETA_MD, beta_columns, estimate_table, estimates_html
+from .table import beta_columns, beta_md, beta_order, estimate_table, estimates_html
 
 REFERENCES = ("true preference", "hard goal only", "random trajectory")
 
@@ -43,7 +43,7 @@ def expected_versus_map(rows: pd.DataFrame, posterior: str = "Bayes-optimal") ->
     out = []
     for beta in dict.fromkeys(rows.beta_eval):
         mapped, expected = (float(regret_rows[(f"{posterior} ({kind} plan)", beta)]) for kind in ("MAP", "expected-cost"))
-        out.append({"β_eval": BETA_MD[beta], "MAP plan": round(mapped, 4), "expected-cost plan": round(expected, 4),
+        out.append({"β_eval": beta_md(beta), "MAP plan": round(mapped, 4), "expected-cost plan": round(expected, 4),
                     "expected ≤ MAP": expected <= mapped})
     return pd.DataFrame(out).set_index("β_eval")
 
@@ -65,7 +65,7 @@ def _against_ignoring(rows: pd.DataFrame, predictors: list[str]) -> str:
     """Each predictor against planning for the hard goal alone (ignoring the preference): the
     share of that regret it removes, and where its 95% interval says it does no better or worse."""
     part = rows[rows.metric == "normalised regret"].set_index(["model", "beta_eval"])
-    betas = [b for b in ("none", "10", "1", "0.5") if ("hard goal only", b) in part.index]
+    betas = beta_order(b for m, b in part.index if m == "hard goal only")
     ignoring = {b: float(part.loc[("hard goal only", b), "estimate"]) for b in betas}
     betas = [b for b in betas if ignoring[b] > 0]  # a kitchen where the hard goal alone is optimal: nothing to remove
     if not betas:
@@ -80,8 +80,8 @@ def _against_ignoring(rows: pd.DataFrame, predictors: list[str]) -> str:
             sentence = f"{p} removes none of it"
         else:
             sentence = f"{p} removes " + (f"{min(removed):.0%}–{max(removed):.0%}" if min(removed) >= 0 else f"up to {max(removed):.0%}") + " of it"
-        level = [BETA_MD[b] for b, c in cells.items() if c.low <= ignoring[b] <= c.high]
-        worse = [BETA_MD[b] for b, c in cells.items() if c.low > ignoring[b]]
+        level = [beta_md(b) for b, c in cells.items() if c.low <= ignoring[b] <= c.high]
+        worse = [beta_md(b) for b, c in cells.items() if c.low > ignoring[b]]
         if level:
             sentence += f", and is no better than ignoring the preference at β = {', '.join(level)}"
         if worse:
@@ -104,10 +104,10 @@ def closed_loop_findings(rows: pd.DataFrame, agreement: pd.DataFrame, versus: pd
     zero = rows[rows.metric == "zero regret"].pivot_table(index="model", columns="beta_eval", values="estimate")
     predictors = [p for p in predictor_order(rows) if p not in REFERENCES]
     lines = []
-    for beta in [b for b in ("none", "10", "1", "0.5") if b in normalised.columns]:
+    for beta in beta_order(normalised.columns):
         column = normalised.loc[predictors, beta]
         best, worst = column.idxmin(), column.idxmax()
-        lines.append(f"- **Users at β = {BETA_MD[beta]}:** the lowest mean normalised regret is {best}'s ({column[best]:.3f}; "
+        lines.append(f"- **Users at β = {beta_md(beta)}:** the lowest mean normalised regret is {best}'s ({column[best]:.3f}; "
                      f"{zero.loc[best, beta]:.0%} of users at zero regret), the highest {worst}'s ({column[worst]:.3f}). "
                      f"A random trajectory gives {normalised.loc['random trajectory', beta]:.3f}, the hard goal alone "
                      f"{normalised.loc['hard goal only', beta]:.3f}.")
@@ -124,7 +124,7 @@ def closed_loop_findings(rows: pd.DataFrame, agreement: pd.DataFrame, versus: pd
         text = (f"- **{timed_out} of {len(agreement)} sampled problems hit `planner.timeout_s`** on this machine: the "
                 "pool's argmin stands in for them (the `timed out` column).\n") + text
     if len(better):
-        cases = "; ".join(f"{r['problem']} ({r['posterior']}, β = {BETA_MD.get(str(r['beta_eval']), r['beta_eval'])}): "
+        cases = "; ".join(f"{r['problem']} ({r['posterior']}, β = {beta_md(r['beta_eval'])}): "
                           f"{r['SymK objective']} against {r['pool argmin objective']}" for _, r in better.iterrows())
         text += (f", and strictly better on {len(better)} ({cases}): there the pool holds no optimal plan, and planning "
                  "beyond the pool pays.")

@@ -11,8 +11,19 @@ from matplotlib.figure import Figure
 
 from ..core.artifacts import atomic_write_text, read_manifest, stage_dir
 from ..core.config import StudyConfig
+from ..data.users import beta_levels
 from .figures import styled
-from .table import BETA_MD, BETA_ORDER, EXTENSION_COLUMNS, TABLE1_COLUMNS, beta_columns, table1_latex, table1_markdown
+from .table import (
+    beta_columns,
+    beta_md,
+    beta_order,
+    extension_columns,
+    learned_models,
+    levels_of,
+    table1_columns,
+    table1_latex,
+    table1_markdown,
+)
 
 
 def gather_rows(config: StudyConfig) -> tuple[pd.DataFrame, list[str]]:
@@ -29,22 +40,28 @@ def gather_rows(config: StudyConfig) -> tuple[pd.DataFrame, list[str]]:
     return pd.concat(frames, ignore_index=True), missing
 
 
+def _model_order(levels: list[str]) -> list[str]:
+    """Table I's columns at ``levels``, then its extension's models."""
+    return [*(m for _, _, m in table1_columns(levels)), *learned_models(extension_columns(levels))]
+
+
 def bayes_ratio(rows: pd.DataFrame) -> pd.DataFrame:
     """Each model's TPR divided by the Bayes-optimal TPR at the same beta_eval: one row per
     model, one column per beta_eval."""
     tpr = rows[rows.metric == "TPR"].pivot_table(index="model", columns="beta_eval", values="estimate")
     ratio = tpr.div(tpr.loc["Bayes-optimal"], axis=1)
-    order = [m for _, _, m in (*TABLE1_COLUMNS, *EXTENSION_COLUMNS[:-1]) if m in ratio.index and m != "Bayes-optimal"]
+    order = [m for m in _model_order(levels_of(rows)) if m in ratio.index and m != "Bayes-optimal"]
     return beta_columns(ratio.loc[order]).rename_axis(index="model")
 
 
-def write_table1(cells: pd.DataFrame, folders: list[Path], stem: str = "table1", columns: tuple = TABLE1_COLUMNS) -> str:
-    """Write <stem>.{md,csv} into each folder, and <stem>.tex for the paper's layout; returns
-    the markdown."""
+def write_table1(cells: pd.DataFrame, folders: list[Path], stem: str = "table1", columns: tuple | None = None) -> str:
+    """Write <stem>.{md,csv} into each folder, and <stem>.tex for Table I's layout (``columns``
+    None: :func:`~prefstudy.evaluation.table.table1_columns` at the cells' levels); returns the
+    markdown."""
     markdown = table1_markdown(cells, columns)
     for folder in folders:
         atomic_write_text(folder / f"{stem}.md", markdown)
-        if columns is TABLE1_COLUMNS:
+        if columns is None:
             atomic_write_text(folder / f"{stem}.tex", table1_latex(cells))
         atomic_write_text(folder / f"{stem}.csv", cells.to_csv(index=False, float_format="%.6f"))
     return markdown
@@ -57,13 +74,15 @@ def heatmap_figure(cells: pd.DataFrame) -> Figure:
     their annotations say their value."""
     import seaborn as sns
 
-    labels = {m: (g.replace("†", "").replace("‡", "") + ("" if b == "N/A" else f" {BETA_MD[b]}")) for g, b, m in TABLE1_COLUMNS}
-    learned = cells[cells.model.isin([m for _, _, m in TABLE1_COLUMNS[:11]])].estimate
+    levels = levels_of(cells)
+    columns = table1_columns(levels)
+    labels = {m: (g.replace("†", "").replace("‡", "") + ("" if b == "N/A" else f" {beta_md(b)}")) for g, b, m in columns}
+    learned = cells[cells.model.isin(learned_models(columns))].estimate
     top = float(np.ceil((learned.max() if learned.notna().any() else 1.0) * 20) / 20)
     fig, axes = plt.subplots(2, 1, figsize=(11, 6.4))
     for ax, metric in zip(axes, ("TPR", "AOR")):
         part = cells[cells.metric == metric].pivot_table(index="beta_eval", columns="model", values="estimate", dropna=False)
-        part = part.reindex(index=list(BETA_ORDER), columns=[m for _, _, m in TABLE1_COLUMNS]).rename(index=BETA_MD)
+        part = part.reindex(index=levels, columns=[m for _, _, m in columns]).rename(index=beta_md)
         sns.heatmap(part.rename(columns=labels), annot=True, fmt=".2f", vmin=0, vmax=top, cmap="viridis", ax=ax,
                     annot_kws={"fontsize": 8}, cbar_kws={"extend": "max", "label": f"{metric} (scale 0–{top:.2f})"})
         ax.set_title(f"{metric}: colours span the learned models; the baselines saturate")
@@ -94,12 +113,14 @@ def ceiling_table(rows: pd.DataFrame) -> pd.DataFrame:
     beta_eval); the first row is the Bayes-optimal predictor with the true beta_eval.
     Rows: models; columns: (quantity, beta_eval)."""
     tpr = rows[rows.metric == "TPR"].set_index(["model", "beta_eval"]).estimate
-    best = {b: tpr.get(("Bayes-optimal", b)) for b in BETA_ORDER}  # its own ceiling, in both columns
+    levels = levels_of(rows)
+    best = {b: tpr.get(("Bayes-optimal", b)) for b in levels}  # its own ceiling, in both columns
     out = [{"model": "Bayes-optimal (true β)", **{(q, b): v for q in ("TPR", "ceiling at β_train") for b, v in best.items()}}]
-    for model in [m for _, _, m in (*TABLE1_COLUMNS[:11], *EXTENSION_COLUMNS[:-1]) if m in tpr.index.get_level_values(0)]:
+    learned = [*learned_models(table1_columns(levels)), *learned_models(extension_columns(levels))]
+    for model in [m for m in learned if m in tpr.index.get_level_values(0)]:
         beta_train = model.rpartition("_")[2]
         row = {"model": model}
-        for beta_eval in BETA_ORDER:
+        for beta_eval in levels:
             assumed = "Bayes-optimal" if beta_train == beta_eval else f"Bayes-optimal (assumes β={beta_train})"
             row[("TPR", beta_eval)] = tpr.get((model, beta_eval))
             row[("ceiling at β_train", beta_eval)] = tpr.get((assumed, beta_eval))
@@ -123,8 +144,8 @@ def split_comparison(rows: dict[str, pd.DataFrame], metric: str = "TPR") -> pd.D
     for split, part in rows.items():
         frames[split] = part[part.metric == metric].set_index(["model", "beta_eval"]).estimate
     table = pd.DataFrame(frames).dropna()
-    order = [m for _, _, m in (*TABLE1_COLUMNS, *EXTENSION_COLUMNS[:-1])]
-    table = table.loc[[(m, b) for m in order for b in BETA_ORDER if (m, b) in table.index]]
+    levels = beta_order(b for _, b in table.index)
+    table = table.loc[[(m, b) for m in _model_order(levels) for b in levels if (m, b) in table.index]]
     names = list(rows)
     if len(names) == 2:
         table[f"{names[1]} − {names[0]}"] = table[names[1]] - table[names[0]]
@@ -144,7 +165,7 @@ def selection_table(studies: dict[str, StudyConfig]) -> pd.DataFrame | None:
     """
     frames = []
     for split, study in studies.items():
-        for _, _, model in TABLE1_COLUMNS:
+        for _, _, model in table1_columns(beta_levels(study.users.betas)):
             path = stage_dir(study.name, "05_train_model") / model / "selection.csv"
             if read_manifest(study.name, f"05_train_model/{model}") is not None and path.is_file():
                 frames.append(pd.read_csv(path).assign(split=split))
@@ -166,14 +187,14 @@ def selection_view(selection: pd.DataFrame) -> pd.DataFrame:
     out = wide[order]
     out.columns = pd.MultiIndex.from_tuples([(s, "kept epoch" if q == "epoch" else "test TPR, β_eval = ∅", r) for s, q, r in order],
                                             names=["split", "", "rule"])
-    models = [m for _, _, m in TABLE1_COLUMNS if m in out.index]
+    models = [m for _, _, m in table1_columns(beta_order(m.rpartition("_")[2] for m in out.index)) if m in out.index]
     return out.loc[models]
 
 
 def split_figure(table: pd.DataFrame) -> Figure:
     """TPR under the two splits per model, one panel per beta_eval (from split_comparison)."""
     names = [c for c in table.columns if "−" not in c]
-    levels = [b for b in BETA_ORDER if b in table.index.get_level_values(1)]
+    levels = beta_order(table.index.get_level_values(1))
     fig, axes = plt.subplots(1, len(levels), figsize=(3.4 * len(levels), 0.22 * len(table) / max(len(levels), 1) + 1.8),
                              sharey=True, squeeze=False)
     for ax, beta in zip(axes[0], levels):
@@ -183,7 +204,7 @@ def split_figure(table: pd.DataFrame) -> Figure:
             ax.barh(y + (k - 0.5) * 0.4, part[name], height=0.4, label=name)
         ax.set_yticks(y, part.index)
         ax.set_xlim(0, 1)
-        ax.set_title(f"β_eval = {BETA_MD[beta]}")
+        ax.set_title(f"β_eval = {beta_md(beta)}")
         ax.set_xlabel("TPR")
         ax.grid(axis="x", alpha=0.3)
     axes[0, 0].invert_yaxis()
@@ -198,9 +219,9 @@ def split_view(table: pd.DataFrame) -> pd.DataFrame:
     cell "first split's TPR → second's (difference)"."""
     names = [c for c in table.columns if "−" not in c]
     out = {}
-    for beta in [b for b in BETA_ORDER if b in table.index.get_level_values(1)]:
+    for beta in beta_order(table.index.get_level_values(1)):
         part = table.xs(beta, level="beta_eval")
-        out[f"β_eval = {BETA_MD[beta]}"] = [f"{a:.3f} → {b:.3f} ({b - a:+.3f})" for a, b in zip(part[names[0]], part[names[1]])]
+        out[f"β_eval = {beta_md(beta)}"] = [f"{a:.3f} → {b:.3f} ({b - a:+.3f})" for a, b in zip(part[names[0]], part[names[1]])]
         index = part.index
     frame = pd.DataFrame(out, index=index).rename_axis(index="model")
     frame.columns.name = f"TPR: {names[0]} → {names[1]}"
@@ -213,7 +234,7 @@ def robustness_table(matched: pd.DataFrame, other: pd.DataFrame, models: list[st
     out = []
     for model in models:
         beta = model.rpartition("_")[2]
-        row = {"model": model, "β": BETA_MD[beta]}
+        row = {"model": model, "β": beta_md(beta)}
         for rows, name in ((matched, names[0]), (other, names[1])):
             tpr = rows[rows.metric == "TPR"].set_index(["model", "beta_eval"]).estimate
             row[f"TPR ({name})"] = tpr.get((model, beta))
@@ -229,7 +250,7 @@ def best_paper_model(config: StudyConfig) -> str | None:
     """The paper's model (``concat``, Table I's 11) with the highest TPR averaged over
     beta_eval; None when none is trained."""
     rows, _ = gather_rows(config)
-    paper = {m for _, _, m in TABLE1_COLUMNS[:11]}
+    paper = set(learned_models(table1_columns(beta_levels(config.users.betas))))
     tpr = rows[(rows.metric == "TPR") & rows.model.isin(paper)].groupby("model").estimate.mean()
     return None if tpr.empty else str(tpr.idxmax())
 

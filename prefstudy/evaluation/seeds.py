@@ -12,7 +12,7 @@ import pandas as pd
 from ..core.config import StudyConfig, load_config
 from .claims import Claim, evaluate_claims
 from .paper import PAPER_MODELS
-from .table import BETA_MD, BETA_ORDER
+from .table import beta_md, beta_order
 
 
 def seed_cells(rows_by_seed: dict[int, pd.DataFrame], metric: str = "TPR") -> pd.DataFrame:
@@ -30,7 +30,7 @@ def seed_cells(rows_by_seed: dict[int, pd.DataFrame], metric: str = "TPR") -> pd
         part = rows[(rows.metric == metric) & rows.model.isin(PAPER_MODELS)]
         frames[f"seed {seed}"] = part.set_index(["model", "beta_eval"]).estimate
     table = pd.DataFrame(frames).dropna()
-    order = [(m, b) for m in PAPER_MODELS for b in BETA_ORDER if (m, b) in table.index]
+    order = [(m, b) for m in PAPER_MODELS for b in beta_order(b for _, b in table.index) if (m, b) in table.index]
     table = table.loc[order]
     seeds = list(table.columns)
     table["mean"], table["min"], table["max"] = table[seeds].mean(axis=1), table[seeds].min(axis=1), table[seeds].max(axis=1)
@@ -42,9 +42,9 @@ def seed_view(cells: pd.DataFrame) -> pd.DataFrame:
     """:func:`seed_cells` for reading: a row per model, a column per beta_eval, each cell
     "mean (min–max)" over the seeds."""
     out = {}
-    for beta in [b for b in BETA_ORDER if b in cells.index.get_level_values(1)]:
+    for beta in beta_order(cells.index.get_level_values(1)):
         part = cells.xs(beta, level="beta_eval")
-        out[f"β_eval = {BETA_MD[beta]}"] = [f"{r['mean']:.3f} ({r['min']:.3f}–{r['max']:.3f})" for _, r in part.iterrows()]
+        out[f"β_eval = {beta_md(beta)}"] = [f"{r['mean']:.3f} ({r['min']:.3f}–{r['max']:.3f})" for _, r in part.iterrows()]
         index = part.index
     frame = pd.DataFrame(out, index=index).rename_axis(index="model")
     frame.columns.name = f"TPR over {sum(c.startswith('seed ') for c in cells.columns)} training seeds: mean (min–max)"
