@@ -83,3 +83,14 @@ def test_each_way_up_is_seen(source, target):
 def test_imports_within_a_layer_and_the_version_are_allowed():
     source = "from .model import PreferenceNet\nfrom .. import __version__\nfrom ..core.errors import ConfigError\nimport os\n"
     assert [t for t, _ in imported_subpackages(source, ("learning", "train"))] == ["learning", "core"]
+
+
+def test_every_function_fits_in_the_head():
+    """No function of the package is 60 lines or longer (docstring included): a longer one is cut
+    into named pieces."""
+    long = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 >= 60:
+                long.append(f"{path.relative_to(PACKAGE.parent)}:{node.lineno} {node.name} ({node.end_lineno - node.lineno + 1} lines)")
+    assert long == []

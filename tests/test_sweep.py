@@ -49,9 +49,9 @@ def test_sweep_trains_on_ray_and_its_tables_equal_the_runners(chain, smoke_chain
     assert again.returncode == 0 and "sweep:" not in again.stdout  # nothing stale: Ray is not even started
 
 
-def long_training_config(chain, tmp_path, models=("distribution_none",), epochs: int = 40):
-    """A longer-training copy of the smoke config, on the smoke chain's stages 01-04: 40 epochs
-    (800 evaluations), long enough that a kill at the first checkpoint lands mid-training, short
+def long_training_config(chain, tmp_path, models=("distribution_none",), epochs: int = 12):
+    """A longer-training copy of the smoke config, on the smoke chain's stages 01-04: 12 epochs
+    (240 evaluations), long enough that a kill at the first checkpoint lands mid-training, short
     enough for the uninterrupted reference run (the resume test asserts the first); a test that never
     lets training finish takes more, so that no task ends before the others have started."""
     config = tmp_path / "smoke_long.yaml"

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..core import streams
 from ..core.errors import ConfigError
 from .dataset import calibration_examples
 from .targets import answer_codes, choice_codes
@@ -153,7 +154,7 @@ def calibrate(config, pool_episode_index: np.ndarray, costs: np.ndarray, space, 
                               "(10, 1 or 0.5) in users.betas; give kappa as a number instead")
         return {}, ChoiceModel(users.tau, float(users.kappa), users.choice_model)
     sequences, example_sequence, true = calibration_examples(pool_episode_index, costs, space, config, size)
-    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 3, 6]))
+    rng = streams.rng(config.seed, "calibration_answers")
     sample = calibration_sample(sequences, example_sequence, true, costs, users.tau, len(betas), replicates, rng)
     fits = {kind: fit_kappa(sample, betas, users.tau, kind, target) for kind in CHOICE_MODELS}
     kappa = fits[users.choice_model]["kappa"] if users.kappa == "fit" else float(users.kappa)

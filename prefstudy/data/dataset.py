@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..core import streams
 from ..core.artifacts import atomic_save_npz, atomic_write_json, load_npz
 from ..core.config import HEADLINE_SPLIT, StudyConfig
 from ..core.errors import ArtifactError, ConfigError
@@ -41,10 +42,6 @@ SPLITS = ("train", "val", "test")
 
 def choice_key(beta: float | None) -> str:
     return "choices_none" if beta is None else f"choices_b{beta:g}"
-
-
-def _rng(config: StudyConfig, *stream: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence([config.seed, 3, *stream]))
 
 
 def episode_pairs(episode_index: np.ndarray) -> np.ndarray:
@@ -78,7 +75,7 @@ def split_preferences(space: PreferenceSpace, config: StudyConfig) -> dict[str, 
     """
     if config.dataset.split != HEADLINE_SPLIT:
         return {name: np.arange(space.size, dtype=np.int16) for name in SPLITS}
-    rng = _rng(config, 0)
+    rng = streams.rng(config.seed, "preference_split")
     values = space.value_indices
     for _ in range(1000):
         order = rng.permutation(space.size)
@@ -91,7 +88,7 @@ def split_preferences(space: PreferenceSpace, config: StudyConfig) -> dict[str, 
 
 def split_pairs(pairs: np.ndarray, config: StudyConfig) -> dict[str, np.ndarray]:
     """A seeded 60/20/20 partition of the trajectory pairs (disjoint across splits)."""
-    order = _rng(config, 1).permutation(len(pairs))
+    order = streams.rng(config.seed, "pair_split").permutation(len(pairs))
     parts = {name: pairs[order[s]] for name, s in zip(SPLITS, _cut(len(pairs), config.dataset.fractions))}
     empty = [name for name, p in parts.items() if len(p) == 0]
     if empty:
@@ -142,7 +139,7 @@ def dataset_size_problem(space: PreferenceSpace, config: StudyConfig) -> str | N
 def split_queries(split: int, pairs: np.ndarray, n_sequences: int, config: StudyConfig) -> np.ndarray:
     """A split's query sequences, shape (n_seq, L, 2): L pairs each, each shown in a random order."""
     L = config.dataset.queries
-    rng = _rng(config, 2, split)
+    rng = streams.rng(config.seed, "query_sequences", split)
     chosen = pairs[rng.integers(len(pairs), size=(n_sequences, L))]  # (n_seq, L, 2)
     flip = rng.random((n_sequences, L)) < 0.5  # show each pair in a random order
     return np.where(flip[..., None], chosen[..., ::-1], chosen).astype(np.int32)
@@ -164,7 +161,7 @@ def calibration_examples(pool_episode_index: np.ndarray, costs: np.ndarray, spac
     pairs = split_pairs(episode_pairs(pool_episode_index), config)["train"]
     sequences = split_queries(0, pairs, sequences_per_split(space, config)["train"], config)
     total = len(sequences) * len(preferences)
-    pick = np.sort(_rng(config, 5).choice(total, size=min(size, total), replace=False))
+    pick = np.sort(streams.rng(config.seed, "calibration_examples").choice(total, size=min(size, total), replace=False))
     return sequences, (pick // len(preferences)).astype(np.int64), preferences[pick % len(preferences)].astype(np.int64)
 
 
@@ -196,7 +193,7 @@ def build_split(
     }
     out[choice_key(None)] = np.repeat(noise_free_choices(cost_a, cost_b, choice.tau), R, axis=1).reshape(n_ex, L)
     for b, beta in enumerate(config.users.betas):
-        beta_rng = _rng(config, 4, split, b)
+        beta_rng = streams.rng(config.seed, "answers", split, b)
         noisy = sample_choices(cost_a[:, :, None, :], cost_b[:, :, None, :] + np.zeros((1, 1, R, 1)), beta, choice.tau, beta_rng,
                                choice.kappa, choice.kind)
         out[choice_key(beta)] = noisy.reshape(n_ex, L)
@@ -235,7 +232,7 @@ def _build_examples_split(folder: Path, pool_episode_index: np.ndarray, costs: n
     every preference, its examples assigned to the splits by a seeded permutation."""
     pairs = episode_pairs(pool_episode_index)
     grid = build_split(0, pairs, np.arange(space.size), n_sequences, costs, config, choice)
-    order = _rng(config, 6).permutation(len(grid["example_sequence"]))
+    order = streams.rng(config.seed, "example_split").permutation(len(grid["example_sequence"]))
     sizes = {}
     for name, part in zip(SPLITS, _cut(len(order), config.dataset.fractions)):
         chosen = np.sort(order[part])

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import streams
 from ..data.posterior import entropy, map_preference
 from ..data.users import A, B, ChoiceModel, choices_from_uniforms, noise_free_choices
 
@@ -123,7 +124,7 @@ def run_sessions(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strateg
         seed: the sessions' random streams (answers, random selection, MAP ties).
     """
     n_pref = assumed.shape[1]
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 7, STRATEGIES.index(strategy)]))
+    rng = streams.rng(seed, "active_sessions", STRATEGIES.index(strategy))
     uniforms = rng.random((len(true), queries))  # the users' answer noise, drawn first from this strategy's stream
     log_lik = np.log(np.maximum(assumed, 1e-300))
     outcome_entropy = entropy(assumed)
@@ -179,7 +180,7 @@ def run_sessions_naive(pool: QueryPool, true: np.ndarray, episode: np.ndarray, s
                        user: np.ndarray, assumed: np.ndarray, seed: int) -> np.ndarray:
     """The same selection, one session at a time (the benchmark's baseline). Returns ``asked``
     of shape (S, L) for the sessions, with the answers drawn from the same uniforms."""
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 7, STRATEGIES.index(strategy)]))
+    rng = streams.rng(seed, "active_sessions", STRATEGIES.index(strategy))
     uniforms = rng.random((len(true), queries))
     log_lik = np.log(np.maximum(assumed, 1e-300))
     outcome_entropy = entropy(assumed)
@@ -341,7 +342,7 @@ def study_curves(pool: QueryPool, test_preferences: np.ndarray, choice: ChoiceMo
 
     from ..data.users import beta_label
 
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 7, 99]))
+    rng = streams.rng(seed, "active_users")
     true, episode = session_users(test_preferences, np.unique(pool.episode), count, rng)
     clean = pool.clean_answers(choice.tau)
     runs, rows = {}, []
@@ -448,7 +449,7 @@ def learned_curves(config, runs: dict, pool: QueryPool, trajectories: tuple, spa
             if spec.architecture == "concat" and total != config.dataset.queries:
                 continue  # the paper's architecture reads exactly the dataset's L queries
             steps = range(1, total + 1) if spec.architecture != "concat" else (total,)
-            queries, choices = model_inputs(pool, sessions, total, np.random.default_rng(np.random.SeedSequence([seed, 7, 5])))
+            queries, choices = model_inputs(pool, sessions, total, streams.rng(seed, "active_learned_inputs"))
             for step in steps:
                 values = predict(model, tensors, queries[:, :step], choices[:, :step], "cpu")
                 rows.append({"model": name, "strategy": strategy, "beta": beta, "queries": step,

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..core import streams
 from ..core.artifacts import atomic_write_text
 from ..core.config import StudyConfig
 from ..core.errors import PlanningError
@@ -357,9 +358,9 @@ def run_closed_loop(context, pool: TrajectoryPool, space: PreferenceSpace, confi
     for b, beta in enumerate(context.levels):
         label = beta_label(beta)
         choices = np.asarray(split.choices(beta))
-        pr_rng = np.random.default_rng(np.random.SeedSequence([config.seed, 5, b]))  # stage 04's PR draws
+        pr_rng = streams.rng(config.seed, "pr_ties", b)  # stage 04's PR draws
         # the random trajectories' draws, then the posteriors' MAP ties and expected-cost samples
-        rng = np.random.default_rng(np.random.SeedSequence([config.seed, 8, b]))
+        rng = streams.rng(config.seed, "random_plans", b)
         plans = _baseline_plans(context, map_ids, base_ids, pool_ids, choices, pr_rng, rng)
         posteriors = {"Bayes-optimal": exact_posterior(queries, sequence, choices, context.costs, beta, context.choice)}
         _learned_plans(predictors, example_queries, choices, beta, map_ids, plans, posteriors)
@@ -369,7 +370,7 @@ def run_closed_loop(context, pool: TrajectoryPool, space: PreferenceSpace, confi
                                                cache_dir, failed_dir, sample, rng)
             plans[f"{name} (expected-cost plan)"] = ids
             agreement.append(sampled.assign(posterior=name, beta_eval=label))
-        draw_rng = np.random.default_rng(np.random.SeedSequence([config.seed, 9, b]))
+        draw_rng = streams.rng(config.seed, "regret_bootstrap", b)
         for name, executed_plans in plans.items():
             values = regret(book, executed_plans, true, episodes)
             rows += summary_rows(name, label, values, sequence, draw_rng, draws)

@@ -28,6 +28,7 @@ from typing import Callable
 import numpy as np
 import torch
 
+from ..core import streams
 from ..core.artifacts import atomic_write_bytes
 from ..core.config import SCHEDULING_KEYS, StudyConfig, TrainingConfig
 from ..core.errors import ArtifactError, ConfigError
@@ -279,8 +280,7 @@ def _new_run(config: StudyConfig, point: GridPoint, pool: PoolTensors, head_size
     # weight decay would pull the log-variances to 0 (alpha = 1): it applies to the network only
     optimizer = torch.optim.AdamW([{"params": list(model.parameters()), "weight_decay": t.weight_decay},
                                    {"params": list(weights.parameters()), "weight_decay": 0.0}], lr=point.learning_rate)
-    return _Run(model, weights, optimizer, np.random.default_rng(np.random.SeedSequence([seed, 6, 0])),
-                np.random.default_rng(np.random.SeedSequence([seed, 6, 1])), TrainingProgress())
+    return _Run(model, weights, optimizer, streams.rng(seed, "training_batches"), streams.rng(seed, "validation_samples"), TrainingProgress())
 
 
 def checkpoint_key(config: StudyConfig, point: GridPoint, pool: PoolTensors, train: Examples, val: Examples,

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..core import streams
 from ..core.artifacts import load_npz
 from ..core.config import StudyConfig
 from ..data.baselines import perfectly_rational, uniform_chance
@@ -63,7 +64,7 @@ def evaluate(context: TestContext, predicted: np.ndarray, beta_eval: float | Non
     split = context.split
     true = np.asarray(split.example_preference, dtype=np.int64)
     sequence = np.asarray(split.example_sequence)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 4, len(model), sum(map(ord, model))]))
+    rng = streams.rng(seed, "bootstrap", *streams.name_keys(model))
     rows = []
     tpr = correct(predicted, true)
     hits = {"TPR": (tpr, sequence), "AOR": (accepted(predicted, true, sequence, context.codes), sequence)}
@@ -112,7 +113,7 @@ def baseline_rows(context: TestContext, seed: int, draws: int = 1000) -> pd.Data
     rows: list[dict] = []
     for b, beta_eval in enumerate(context.levels):
         choices = split.choices(beta_eval)
-        rng = np.random.default_rng(np.random.SeedSequence([seed, 5, b]))
+        rng = streams.rng(seed, "pr_ties", b)
         consistent = consistent_mask(context.codes, np.asarray(split.example_sequence), choices)
         rows += evaluate(context, perfectly_rational(consistent, rng), beta_eval, "PR", seed, draws)
         fallback = float((~consistent.any(axis=1)).mean())  # PR then draws from all of P
