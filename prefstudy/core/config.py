@@ -85,7 +85,8 @@ class UsersConfig:
     """Simulated users (:mod:`prefstudy.data.users`).
 
     ``betas``: the noisy-rational levels (the paper's 10, 1, 0.5; the noise-free user is always
-    simulated too). ``tau``: the indifference margin in cost units (a noise-free user says "no
+    simulated too); every table and figure orders and labels the study's own levels (∅, then from
+    the largest β down), and ``training.models`` names them (``single_20``). ``tau``: the indifference margin in cost units (a noise-free user says "no
     preference" when costs differ by at most tau). ``kappa``: the scale of the costs noisy users
     see — the paper does not state it; ``fit`` (the default) fits it by least squares to the
     paper's PR column (``prefstudy/data/reference/paper_pr_column.csv``) in stage 03, a number fixes
