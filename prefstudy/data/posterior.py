@@ -104,6 +104,13 @@ def map_preference(posterior: np.ndarray, rng: np.random.Generator | None = None
 MAP_TIE_TOLERANCE = 1e-9  # relative: posteriors this close to the best are tied
 
 
+def posterior_from_log(log_posterior: np.ndarray) -> np.ndarray:
+    """Log posteriors known up to a constant, normalised: shape (..., |P|) -> the same shape,
+    each last-axis row summing to 1 (its maximum subtracted first, so that nothing overflows)."""
+    post = np.exp(log_posterior - log_posterior.max(axis=-1, keepdims=True))
+    return post / post.sum(axis=-1, keepdims=True)
+
+
 def sequence_log_posterior(likelihood: np.ndarray, codes: np.ndarray) -> np.ndarray:
     """log P(V | S) up to a constant for one query sequence, uniform prior.
 

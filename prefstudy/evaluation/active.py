@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core import streams
-from ..data.posterior import entropy, map_preference
+from ..data.posterior import entropy, map_preference, posterior_from_log
 from ..data.users import A, B, ChoiceModel, choices_from_uniforms, noise_free_choices
 
 STRATEGIES = ("random", "information_gain", "volume_removal", "disagreement")
@@ -99,11 +99,6 @@ def scores(strategy: str, posterior: np.ndarray, likelihood: np.ndarray, outcome
     raise ValueError(f"unknown strategy {strategy!r}; strategies: {', '.join(STRATEGIES)}")
 
 
-def _normalise(log_post: np.ndarray) -> np.ndarray:
-    post = np.exp(log_post - log_post.max(axis=1, keepdims=True))
-    return post / post.sum(axis=1, keepdims=True)
-
-
 def session_users(true_preferences: np.ndarray, episodes: np.ndarray, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """``count`` sessions: every preference of ``true_preferences`` equally often, each in a
     random episode. Returns (true (S,), episode (S,))."""
@@ -143,13 +138,13 @@ def run_sessions(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strateg
             if strategy == "random":
                 score = rng.random((len(members), len(candidates)))
             else:
-                score = scores(strategy, _normalise(log_post), assumed[candidates], outcome_entropy[candidates])
+                score = scores(strategy, posterior_from_log(log_post), assumed[candidates], outcome_entropy[candidates])
             pick = first_best(np.where(available, score, -np.inf))  # never a pair already asked
             available[np.arange(len(members)), pick] = False
             pair = candidates[pick]
             answer = choices_from_uniforms(user[pair, true[members]], uniforms[members, step])
             log_post += np.take_along_axis(log_lik[pair], answer.astype(np.int64)[:, None, None], axis=2)[..., 0]
-            post = _normalise(np.where(np.isfinite(log_post), log_post, -1e300))
+            post = posterior_from_log(np.where(np.isfinite(log_post), log_post, -1e300))
             asked[members, step] = pair
             answers[members, step] = answer
             map_pref[members, step] = map_preference(post, rng)
@@ -189,7 +184,7 @@ def run_sessions_naive(pool: QueryPool, true: np.ndarray, episode: np.ndarray, s
         candidates = list(np.flatnonzero(pool.episode == episode[s]))
         log_post = np.zeros(assumed.shape[1])
         for step in range(queries):
-            score = scores(strategy, _normalise(log_post[None]), assumed[candidates], outcome_entropy[candidates])[0]
+            score = scores(strategy, posterior_from_log(log_post[None]), assumed[candidates], outcome_entropy[candidates])[0]
             pair = candidates.pop(int(first_best(score)))
             answer = int(choices_from_uniforms(user[pair, true[s]][None], uniforms[s, step : step + 1])[0])
             log_post = log_post + log_lik[pair, :, answer]

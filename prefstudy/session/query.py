@@ -22,7 +22,7 @@ from urllib.parse import parse_qs
 import numpy as np
 
 from ..core.errors import ArtifactError, PrefstudyError
-from ..data.posterior import entropy, sequence_log_posterior, session_map
+from ..data.posterior import entropy, posterior_from_log, sequence_log_posterior, session_map
 from ..data.users import ChoiceModel
 from ..evaluation.active import LEARNED_PREFIX, SESSION_STRATEGIES, QueryPool, first_best, scores
 from .files import (
@@ -138,9 +138,7 @@ class QuerySession:
     @property
     def posterior(self) -> np.ndarray:
         """Shape (|P|,): the exact posterior (uniform prior) at the assumed beta."""
-        log_post = self.log_posterior
-        post = np.exp(log_post - log_post.max())
-        return post / post.sum()
+        return posterior_from_log(self.log_posterior)
 
     def map_preference(self) -> int:
         """The robot's guess (:func:`prefstudy.data.posterior.session_map`: the rule stage 06 scores)."""
@@ -191,10 +189,8 @@ class QuerySession:
         if self.strategy == "random":
             score = self.rng.random(len(self.pairs))
         else:
-            log_post = sequence_log_posterior(self.selection[self.asked], self.choices())
-            post = np.exp(log_post - log_post.max())
-            score = scores(self.strategy.removeprefix(LEARNED_PREFIX), (post / post.sum())[None, :], self.selection,
-                           self.selection_entropy)[0]
+            post = posterior_from_log(sequence_log_posterior(self.selection[self.asked], self.choices()))
+            score = scores(self.strategy.removeprefix(LEARNED_PREFIX), post[None, :], self.selection, self.selection_entropy)[0]
         return int(first_best(np.where(available, score, -np.inf)))
 
     def answer(self, query: int, answer: str) -> bool:
