@@ -535,15 +535,14 @@ def test_the_page_material_is_read_once_per_kernel_with_the_example_drawn_ahead(
     tmp, _ = smoke_chain
     monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))
     page_material.cache_clear()
+    material = page_material("configs/smoke.yaml", "10", 0)
     try:
-        material = page_material("configs/smoke.yaml", "10", 0)
         assert page_material("configs/smoke.yaml", "10", 0) is material
         pair = example_pair(material.candidates, 0)
         assert pair is not None and (pair, EXAMPLE_TITLES) in material.drawings._ahead
         assert material.drawings.storyboards(pair, EXAMPLE_TITLES) == storyboards_svg(material.pool, pair, EXAMPLE_TITLES)
         assert material.assumed_beta == 10.0 and material.session_arguments()["candidates"] is material.candidates
     finally:
-        for material in [page_material("configs/smoke.yaml", "10", 0)]:
-            if material.predict is not None:
-                material.predict.close()
+        if material.predict is not None:  # its model's process
+            material.predict.close()
         page_material.cache_clear()
