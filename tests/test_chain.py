@@ -1,7 +1,9 @@
 """The whole chain on configs/smoke.yaml through papermill, into a temporary folder."""
 
 import json
+import shutil
 
+import pandas as pd
 import pytest
 
 from prefstudy.chain.pending import executed_name
@@ -178,10 +180,6 @@ training:
 def test_the_chain_runs_through_06_on_another_beta_set_and_labels_it_by_its_own(tmp_path):
     """β labels, orders and columns come from users.betas (here 20 and 2), not from the paper's
     10, 1, 0.5: Table I's rows and columns, its markdown and its LaTeX."""
-    import shutil
-
-    import pandas as pd
-
     config = tmp_path / "betas_20_2.yaml"
     config.write_text(OTHER_BETAS)
     shutil.copytree(PLANNER_CACHE, tmp_path / "data/planner_cache")

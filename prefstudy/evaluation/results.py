@@ -10,7 +10,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from ..core.artifacts import atomic_write_text, read_manifest, stage_dir
-from ..core.config import StudyConfig
+from ..core.config import StudyConfig, split_model_name
 from ..data.users import beta_levels
 from .figures import styled
 from .table import (
@@ -187,7 +187,7 @@ def selection_view(selection: pd.DataFrame) -> pd.DataFrame:
     out = wide[order]
     out.columns = pd.MultiIndex.from_tuples([(s, "kept epoch" if q == "epoch" else "test TPR, β_eval = ∅", r) for s, q, r in order],
                                             names=["split", "", "rule"])
-    models = [m for _, _, m in table1_columns(beta_order(m.rpartition("_")[2] for m in out.index)) if m in out.index]
+    models = [m for _, _, m in table1_columns(split_model_name(m)[2] for m in out.index) if m in out.index]
     return out.loc[models]
 
 

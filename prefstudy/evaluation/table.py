@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable
 
 import pandas as pd
@@ -145,12 +146,11 @@ def levels_of(rows: pd.DataFrame, column: str = "beta_eval") -> list[str]:
 
 
 TABLE1_COLUMNS = table1_columns()  # the paper's layout
-EXTENSION_COLUMNS = extension_columns()
 
 
 def table1_cells(rows: pd.DataFrame, columns: tuple | None = None, levels: Iterable[str] | None = None) -> pd.DataFrame:
     """One row per cell of Table I (or of another column layout such as
-    :data:`EXTENSION_COLUMNS`): row number, metric, beta_eval, group, beta_train, model,
+    :func:`extension_columns`): row number, metric, beta_eval, group, beta_train, model,
     estimate, low, high, n (NaN where a model was not trained)."""
     levels = levels_of(rows) if levels is None else beta_order(levels)
     columns = table1_columns(levels) if columns is None else columns
@@ -185,15 +185,14 @@ def _grid(cells: pd.DataFrame, with_ci: bool) -> list[tuple[int, str, str, list[
     return out
 
 
+def _runs(columns: Iterable[tuple[str, str, str]]) -> list[list[tuple[str, str, str]]]:
+    """A column layout's groups (adjacent columns of one group name), in order."""
+    return [list(run) for _, run in itertools.groupby(columns, key=lambda column: column[0])]
+
+
 def column_groups(columns: Iterable[tuple[str, str, str]]) -> list[tuple[str, int]]:
     """The groups of a column layout, each with its width, in order."""
-    groups: list[tuple[str, int]] = []
-    for group, _, _ in columns:
-        if groups and groups[-1][0] == group:
-            groups[-1] = (group, groups[-1][1] + 1)
-        else:
-            groups.append((group, 1))
-    return groups
+    return [(run[0][0], len(run)) for run in _runs(columns)]
 
 
 def _columns_of(cells: pd.DataFrame) -> tuple:
@@ -219,6 +218,7 @@ LATEX_GROUPS = {"Single Target†": "Single Target\\dag", "Distribution†": "Di
 def table1_latex(cells: pd.DataFrame) -> str:
     """Table I in the paper's layout (booktabs); cells carry their 95% CI below the estimate."""
     columns = _columns_of(cells)
+    tpr_rows = len(levels_of(cells))  # rows 1 to this are TPR's, then AOR's
     n = len(columns)
     groups = [(LATEX_GROUPS.get(group, group), n) for group, n in column_groups(columns)]
     lines = [r"\begin{tabular}{ll" + "c" * n + "c}", r"\toprule"]
@@ -236,7 +236,7 @@ def table1_latex(cells: pd.DataFrame) -> str:
         label = metric if beta_eval == "none" else ""
         lines.append(f"{label} & $\\beta_{{eval}}={beta_tex(beta_eval).strip('$')}$ & " + " & ".join(values) + f" & ({row}) \\\\")
         lines.append(" & & " + " & ".join(low_high) + r" & \\")
-        if row == len(levels_of(cells)):  # the TPR rows end
+        if row == tpr_rows:
             lines.append(r"\midrule")
     lines += [r"\bottomrule", r"\end{tabular}"]
     return "\n".join(lines) + "\n"
@@ -287,14 +287,8 @@ TABLE_PART_COLUMNS = 8
 
 def column_parts(columns: tuple) -> list[tuple]:
     """``columns`` cut into parts of whole column groups, each at most :data:`TABLE_PART_COLUMNS` wide."""
-    groups: list[list] = []
-    for column in columns:
-        if groups and groups[-1][0][0] == column[0]:
-            groups[-1].append(column)
-        else:
-            groups.append([column])
     parts: list[list] = [[]]
-    for group in groups:
+    for group in _runs(columns):
         if parts[-1] and len(parts[-1]) + len(group) > TABLE_PART_COLUMNS:
             parts.append([])
         parts[-1].extend(group)
