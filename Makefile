@@ -78,15 +78,16 @@ publish: $(STAMP)
 SESSION_PORT ?= 8866
 # SESSION_STRATEGY=learned_information_gain: the page chooses each query on the learned posterior (notebook 07's)
 SESSION_STRATEGY ?=
-# Kernels Voilà starts ahead, each waiting for its visitor with its imports done (0: none)
+# Kernels Voilà starts ahead, each waiting for its visitor with its imports done (0: none); about 250 MB each
 SESSION_POOL ?= 2
+# Seconds after a visitor takes a started kernel before its replacement starts; a replacement's start
+# slows the visitors of that moment: for a wave of participants, SESSION_POOL=20 SESSION_REFILL_S=600
+SESSION_REFILL_S ?= 1
 session: $(STAMP)
 	@test -f data/default/03_simulated_users/costs.npz || { echo "make session: run make reproduce first: the session reads the default run's artifacts"; exit 2; }
-	@echo "Query session: open http://127.0.0.1:$(SESSION_PORT)/ in a browser (Ctrl-C stops the server; ?experimenter=1 for the experimenter's view); answers go to data/default/sessions/"
-	@$(PY) -m prefstudy sessions page --config configs/default.yaml --out runs/session/09_query_session.ipynb $(if $(SESSION_STRATEGY),--strategy $(SESSION_STRATEGY))  # notebook 09 less its note to the reader; checks the consent text
-	MPLBACKEND=agg $(VENV)/bin/voila runs/session/09_query_session.ipynb --no-browser --port=$(SESSION_PORT) --Voila.ip=127.0.0.1 \
-		$(if $(filter-out 0,$(SESSION_POOL)),--preheat_kernel=True --pool_size=$(SESSION_POOL)) \
-		--MappingKernelManager.cull_idle_timeout=600 --MappingKernelManager.cull_interval=60
+	@echo "answers go to data/default/sessions/; ?experimenter=1 adds the experimenter's view"
+	@$(PY) -m prefstudy sessions serve --config configs/default.yaml --port $(SESSION_PORT) --pool $(SESSION_POOL) --refill-s $(SESSION_REFILL_S) \
+		--out runs/session/09_query_session.ipynb $(if $(SESSION_STRATEGY),--strategy $(SESSION_STRATEGY))
 
 paper: $(STAMP)
 	MPLBACKEND=agg $(PY) -m prefstudy run --config configs/paper.yaml

@@ -1,16 +1,18 @@
 """The query page's timings, as participants meet them, in Debian's Chromium (Playwright).
 
     .venv/bin/python benchmarks/bench_session.py [--participants 1] [--rounds 3] [--config configs/default.yaml] [--pool 0]
-        [--reading 0.3] [--arrivals 0]
+        [--refill 1] [--reading 0.3] [--arrivals 0] [--conditions idle,loaded]
 
-Needs the run's artifacts (``make reproduce`` for the default run). Serves notebook 09 with
-Voilà on a free port (as ``make session`` does); then, twice — idle, and with busy loops on
+Needs the run's artifacts (``make reproduce`` for the default run). Serves notebook 09 on a free
+port as ``make session`` does (:mod:`prefstudy.session.serving`: the episode's storyboards drawn
+ahead into the study's cache, one model process for every kernel, Voilà with ``--pool``
+kernels started ahead); then, twice — idle, and with busy loops on
 every core (a machine doing ordinary work) — ``--rounds`` rounds of ``--participants``
 scripted participants (tests/participant_driver.py, every screen checked), arriving evenly over
 ``--arrivals`` seconds (0: all at once), each clicking ``--reading`` seconds after a question
 appears (``3,8``: a time drawn uniformly from 3 to 8 s per question, as a person reads two plans). Prints, for each condition, the median and 95th percentile of:
 URL -> consent, URL -> question 1 (without reading time), click -> next question; and the
-server's memory (its kernels and their children) per participant at the end of a round. The
+server's memory (Voilà, its kernels and the model process) per participant at the end of a round. The
 sessions it creates are deleted. First, in this process: one storyboard drawn as the page draws
 it (SVG) against a sharp PNG (160 dpi), the ratio printed.
 """
@@ -18,9 +20,9 @@ it (SVG) against a sharp PNG (160 dpi), the ratio printed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -34,8 +36,9 @@ sys.path.insert(0, str(ROOT))
 from prefstudy.core.artifacts import data_root  # noqa: E402
 from prefstudy.core.config import load_config  # noqa: E402
 from prefstudy.session.page import write_participant_notebook  # noqa: E402
+from prefstudy.session.serving import draw_page_storyboards, page_server  # noqa: E402
 from tests.participant_driver import Participant, cpu_hogs, expected_storyboards, run_participants, study_of  # noqa: E402
-from tests.test_browser import CHROMIUM, free_port, wait_until_serving  # noqa: E402
+from tests.test_browser import CHROMIUM, free_port  # noqa: E402
 
 
 def storyboard_timings(study, repeats: int = 10) -> None:
@@ -72,38 +75,118 @@ def storyboard_timings(study, repeats: int = 10) -> None:
           f"(PNG/SVG {seconds['png'] / seconds['svg']:.2f}x)")
 
 
-def server_memory_mb(pid: int) -> float:
-    """Resident memory of a process and all its descendants (the server, its kernels, their
-    model processes), in MB."""
+def server_memory_mb(pids: tuple[int, ...]) -> float:
+    """Resident memory of processes and all their descendants (Voilà, its kernels, the shared
+    model process), in MB."""
     import psutil
 
-    root = psutil.Process(pid)
-    return sum(p.memory_info().rss for p in [root, *root.children(recursive=True)]) / 2**20
+    roots = [psutil.Process(pid) for pid in pids]
+    return sum(p.memory_info().rss for root in roots for p in [root, *root.children(recursive=True)]) / 2**20
 
 
-def warm_pool(pid: int, size: int, timeout_s: float = 300) -> None:
-    """Wait until the server has ``size`` kernels and they have gone quiet (each has run the
-    page's imports and waits for its visitor)."""
+def _cpu_seconds(processes) -> float:
+    import psutil
+
+    total = 0.0
+    for p in processes:
+        try:
+            times = p.cpu_times()
+            total += times.user + times.system
+        except psutil.Error:  # ended meanwhile
+            pass
+    return total
+
+
+def warm_pool(pid: int, size: int, timeout_s: float = 600, window_s: float = 2.0) -> None:
+    """Wait until the server has ``size`` kernels and it and they have gone quiet: less than 5% of
+    one core used, all together, over ``window_s`` (each kernel has run the page's imports and
+    material and waits for its visitor)."""
     import psutil
 
     deadline = time.time() + timeout_s
+    server = psutil.Process(pid)
     while time.time() < deadline:
-        kernels = []
-        for p in psutil.Process(pid).children(recursive=True):
-            try:
-                if "ipykernel" in " ".join(p.cmdline()):
-                    kernels.append(p)
-            except psutil.Error:  # a kernel that ended meanwhile (a zombie until reaped)
-                pass
-        try:
-            busy = sum(p.cpu_percent(interval=0.5) for p in kernels)
-        except psutil.Error:
-            continue
-        if len(kernels) >= size and busy < 10 * size:
+        processes = [server, *server.children(recursive=True)]
+        kernels = [p for p in processes if "ipykernel" in " ".join(_command(p))]
+        before = _cpu_seconds(processes)
+        time.sleep(window_s)
+        if len(kernels) >= size and _cpu_seconds(processes) - before < 0.05 * window_s:
             print(f"pool of {len(kernels)} pre-started kernels ready", flush=True)
             return
-        time.sleep(1)
     print(f"the pool of {size} kernels was not ready within {timeout_s:.0f} s", flush=True)
+
+
+def _command(process) -> list[str]:
+    import psutil
+
+    try:
+        return process.cmdline()
+    except psutil.Error:  # a kernel that ended meanwhile (a zombie until reaped)
+        return []
+
+
+class CpuAccount:
+    """CPU seconds used during a round, by who used them: the page server (Voilà, its kernels, the
+    model process) and the participants' browsers (Chromium and Playwright's driver, children of
+    this process), sampled every ``period_s`` (a process that ends keeps its last sample)."""
+
+    def __init__(self, server_pids: tuple[int, ...], period_s: float = 1.0) -> None:
+        import threading
+
+        self._roots, self._period = server_pids, period_s
+        self._seen: dict[int, tuple[str, float]] = {}
+        self.timeline: list[tuple[float, dict[str, float]]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _sample(self) -> None:
+        import psutil
+
+        me = psutil.Process()
+        groups = [("server", psutil.Process(pid)) for pid in self._roots] + [("browsers", me)]
+        for group, root in groups:
+            for p in [root, *root.children(recursive=True)] if root.pid != me.pid else root.children(recursive=True):
+                try:
+                    times = p.cpu_times()
+                except psutil.Error:
+                    continue
+                if p.pid not in self._seen or self._seen[p.pid][0] == group:
+                    self._seen[p.pid] = (group, times.user + times.system)
+        totals: dict[str, float] = {}
+        for group, seconds in self._seen.values():
+            totals[group] = totals.get(group, 0.0) + seconds
+        self.timeline.append((time.perf_counter(), totals))
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._period):
+            self._sample()
+
+    def __enter__(self) -> "CpuAccount":
+        self._sample()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *_) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._sample()
+
+    def used(self) -> dict[str, float]:
+        """CPU seconds per group over the round."""
+        (_, first), (_, last) = self.timeline[0], self.timeline[-1]
+        return {group: last.get(group, 0.0) - first.get(group, 0.0) for group in last}
+
+    def busiest(self, window_s: float = 10.0) -> dict[str, float]:
+        """Cores used per group in the window of ``window_s`` in which all together used the most."""
+        best: dict[str, float] = {}
+        for k, (start, before) in enumerate(self.timeline):
+            end = next(((t, after) for t, after in self.timeline[k:] if t - start >= window_s), None)
+            if end is None:
+                break
+            cores = {g: (end[1].get(g, 0.0) - before.get(g, 0.0)) / (end[0] - start) for g in end[1]}
+            if sum(cores.values()) > sum(best.values()):
+                best = cores
+        return best
 
 
 def summary(name: str, values: list[float]) -> str:
@@ -124,6 +207,8 @@ def main() -> None:
     parser.add_argument("--conditions", default="idle,loaded")
     parser.add_argument("--pool", type=int, default=0,
                         help="kernels Voilà pre-starts (--preheat_kernel --pool_size, as make session does); 0: none")
+    parser.add_argument("--refill", type=float, default=1.0,
+                        help="seconds after a visitor takes a pre-started kernel before its replacement starts (make session's SESSION_REFILL_S)")
     parser.add_argument("--reading", default="0.3", help="seconds before each click: a number, or LOW,HIGH for a uniform draw")
     parser.add_argument("--arrivals", type=float, default=0.0, help="seconds over which the participants arrive (0: at once)")
     args = parser.parse_args()
@@ -135,47 +220,53 @@ def main() -> None:
     data = data_root() / study.name
     sessions = data / "sessions"
     before = set(sessions.glob("*.json")) if sessions.is_dir() else set()
+    started = time.perf_counter()
+    drawn, shown = draw_page_storyboards(ROOT / args.config, episode=0)
+    print(f"storyboards drawn ahead (sessions serve does it): {drawn} of {shown} queries in {time.perf_counter() - started:.1f} s "
+          "on every core (0: read from the cache)", flush=True)
     folder = Path(tempfile.mkdtemp())
     served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", folder / "09_query_session.ipynb")
     port = free_port()
-    preheat = ["--preheat_kernel=True", f"--pool_size={args.pool}"] if args.pool > 0 else []
-    server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), str(served), "--no-browser", f"--port={port}", "--Voila.ip=127.0.0.1",
-                               *preheat], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                              env={**os.environ, "MPLBACKEND": "agg"})
-    wait_until_serving(f"http://127.0.0.1:{port}")
+    server_block = page_server(served, port, args.pool, cwd=ROOT, refill_s=args.refill)
+    server = server_block.__enter__()  # left in the finally below
     url = f"http://127.0.0.1:{port}/?config={args.config}"
     material = study_of(data, study)
     expected = expected_storyboards(material[2])
     rng = np.random.default_rng(0)
     try:
         for condition in args.conditions.split(","):
-            visits, memory = [], []
+            visits, memory, cpu, peak = [], [], [], []
             for _ in range(args.rounds):
                 if args.pool > 0:
-                    warm_pool(server.pid, args.pool)  # the pool refills after each round
+                    warm_pool(server.voila.pid, args.pool)  # the pool refills after each round
                 participants = [Participant(material, int(rng.integers(material[3].size)), expected, gap_s=reading,
                                             rng=np.random.default_rng(rng.integers(2**32))) for _ in range(args.participants)]
                 started = time.perf_counter()
-                if condition == "loaded":
-                    with cpu_hogs():
-                        round_visits = run_participants(url, participants, CHROMIUM, stagger_s=stagger)
-                else:
+                with contextlib.ExitStack() as stack:
+                    if condition == "loaded":
+                        stack.enter_context(cpu_hogs())
+                    account = stack.enter_context(CpuAccount(server.pids()))
                     round_visits = run_participants(url, participants, CHROMIUM, stagger_s=stagger)
-                memory.append(server_memory_mb(server.pid) / args.participants)
+                    memory.append(server_memory_mb(server.pids()) / args.participants)
+                used = account.used()
+                cpu.append({group: seconds / args.participants for group, seconds in used.items()})
+                peak.append(account.busiest())
                 visits += round_visits
                 print(f"  {condition}: a round of {args.participants} in {time.perf_counter() - started:.1f} s", flush=True)
             problems = [p for v in visits for p in v.problems]
             arriving = "at once" if not args.arrivals else f"arriving over {args.arrivals:g} s"
             print(f"{condition} ({os.cpu_count()} cores{', every one busy' if condition == 'loaded' else ''}), "
-                  f"{args.participants} participant(s) {arriving}, reading {args.reading} s, pool {args.pool}, {args.rounds} round(s):")
+                  f"{args.participants} participant(s) {arriving}, reading {args.reading} s, pool {args.pool}, {args.rounds} round(s), refill after {args.refill:g} s:")
             print("  " + summary("URL -> consent", [v.to_consent_s for v in visits]))
             print("  " + summary("URL -> question 1", [v.to_first_query_s for v in visits]) + "  (target: 5 s)")
             print("  " + summary("click -> next question", [c for v in visits for c in v.clicks_s]) + "  (target: 1 s)")
+            print("  CPU seconds per participant: " + ", ".join(f"{g} {np.median([c.get(g, 0.0) for c in cpu]):.1f}" for g in ("server", "browsers"))
+                  + "; the busiest 10 s: " + ", ".join(f"{g} {np.median([c.get(g, 0.0) for c in peak]):.2f}" for g in ("server", "browsers"))
+                  + f" of {os.cpu_count()} cores")
             print(f"  server memory per participant: {np.median(memory):.0f} MB; problems seen: {len(problems)}"
                   + "".join(f"\n    {p}" for p in problems[:5]))
     finally:
-        server.terminate()
-        server.wait(timeout=30)
+        server_block.__exit__(None, None, None)
         shutil.rmtree(folder, ignore_errors=True)
         for path in set(sessions.glob("*.json")) - before:
             path.unlink()

@@ -6,12 +6,8 @@ Screenshots go to ``runs/test-artifacts/`` (README figures come from ``make publ
 """
 
 import json
-import os
 import shutil
-import subprocess
 import time
-import urllib.error
-import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -40,29 +36,16 @@ LOOK_S = 1.0  # the participant looks at each pair this long (the page ignores c
 
 
 def serve(chain, pool: int = 0, **parameters):
-    """Voilà serving notebook 09 (with the experimenter's ``parameters``) on the chain's artifacts;
-    ``pool`` kernels pre-started (``make session``'s ``--preheat_kernel``), 0 for none."""
-    port = free_port()
-    env = {**os.environ, "MPLBACKEND": "agg"}  # chain's PREFSTUDY_DATA / _FIGURES are set by its fixture
+    """Notebook 09 (with the experimenter's ``parameters``) served on the chain's artifacts as
+    ``make session`` serves it (one model process for every kernel, storyboards kept for every
+    kernel), with ``pool`` kernels pre-started, 0 for none."""
     from prefstudy.session.page import write_participant_notebook
+    from prefstudy.session.serving import page_server
 
+    port = free_port()
     served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", chain / "session/09_query_session.ipynb", **parameters)
-    preheat = ["--preheat_kernel=True", f"--pool_size={pool}"] if pool else []
-    server = subprocess.Popen([str(ROOT / ".venv/bin/voila"), str(served), "--no-browser", f"--port={port}", "--Voila.ip=127.0.0.1", *preheat],
-                              cwd=ROOT, env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 90
-    while time.time() < deadline:  # until the server answers
-        try:
-            urllib.request.urlopen(f"http://127.0.0.1:{port}/api/status", timeout=2)
-            break
-        except urllib.error.HTTPError:  # it answers (Voilà has no /api/status: a 403 is an answer too)
-            break
-        except OSError:
-            time.sleep(0.3)
-    yield f"http://127.0.0.1:{port}/", chain / "data/smoke"
-    server.terminate()
-    server.wait(timeout=20)
+    with page_server(served, port, pool, cwd=ROOT):  # the chain's PREFSTUDY_DATA / _FIGURES are set by its fixture
+        yield f"http://127.0.0.1:{port}/", chain / "data/smoke"
 
 
 @pytest.fixture

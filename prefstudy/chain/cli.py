@@ -8,6 +8,7 @@ import functools
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 from ..core.artifacts import PROJECT_ROOT
@@ -40,8 +41,9 @@ def _parser() -> argparse.ArgumentParser:
     execute.add_argument("timeout", type=int)
     execute.add_argument("model", nargs="?")
     sessions = sub.add_parser("sessions", help="a study with people: its page and its saved sessions")
-    sessions.add_argument("action", choices=["export", "page"],
-                          help="export: every complete, valid session to one CSV; page: the notebook Voila serves")
+    sessions.add_argument("action", choices=["export", "page", "serve"],
+                          help="export: every complete, valid session to one CSV; page: the notebook Voila serves; "
+                               "serve: that notebook served (make session): storyboards drawn ahead, one shared model process, Voila")
     sessions.add_argument("--config", type=Path, help="the study (export; page: its consent text is checked)")
     sessions.add_argument("--out", type=Path, help="the file to write (export: default data/<config>/sessions.csv)")
     sessions.add_argument("--include-incomplete", action="store_true",
@@ -50,6 +52,13 @@ def _parser() -> argparse.ArgumentParser:
     sessions.add_argument("--strategy", help="page: how the page chooses each next query (default: notebook 09's, "
                           "information_gain; learned_information_gain chooses on the learned posterior)")
     sessions.add_argument("--assumed-beta", help="page: the β the page's posterior assumes (default: notebook 09's, 10)")
+    sessions.add_argument("--port", type=int, default=8866, help="serve: the port on 127.0.0.1")
+    sessions.add_argument("--pool", type=int, default=2, help="serve: kernels started ahead, each waiting for a visitor (0: none)")
+    sessions.add_argument("--refill-s", type=float, default=1.0, help="serve: seconds after a visitor takes a started kernel "
+                          "before its replacement starts (a replacement's start slows the visitors of that moment: for many "
+                          "participants at once, a pool as large as the wave and a refill after it)")
+    sessions.add_argument("--episode", type=int, default=0, help="serve: the page's episode, whose storyboards are drawn ahead "
+                          "(notebook 09's, 0)")
     sub.add_parser("scaling", help="collect the scaling study (configs/scaling_*.yaml) into figures/scaling/")
     report = sub.add_parser("report", help="notebook 10 (against the paper) from the committed studies, into runs/report/")
     report.add_argument("--publish", action="store_true", help="copy the executed notebook back to notebooks/")
@@ -73,7 +82,34 @@ def _sessions(args: argparse.Namespace) -> None:
         load_config(args.config)
         consent_html(args.config)
     out = args.out or RUNS_ROOT / "session" / "09_query_session.ipynb"
-    print(f"wrote {write_participant_notebook(PROJECT_ROOT / 'notebooks/09_query_session.ipynb', out, args.strategy, args.assumed_beta)}")
+    config = None if args.config is None else _project_path(args.config)
+    print(f"wrote {write_participant_notebook(PROJECT_ROOT / 'notebooks/09_query_session.ipynb', out, args.strategy, args.assumed_beta, config)}")
+    if args.action == "serve":
+        _serve(args, out)
+
+
+def _project_path(path: Path) -> str:
+    """``path`` as the page's ``config`` parameter reads it: relative to the project's root
+    (where Voilà runs) when it lies under it."""
+    resolved = path.resolve()
+    return str(resolved.relative_to(PROJECT_ROOT)) if resolved.is_relative_to(PROJECT_ROOT) else str(resolved)
+
+
+def _serve(args: argparse.Namespace, notebook: Path) -> None:
+    from ..session.serving import draw_page_storyboards, page_server
+
+    if args.config is None:
+        raise PrefstudyError("sessions serve: give the study's --config (e.g. configs/default.yaml)")
+    started = time.perf_counter()
+    drawn, shown = draw_page_storyboards(args.config, args.episode)
+    print(f"storyboards of episode {args.episode}: {shown} queries, {drawn} drawn now ({time.perf_counter() - started:.0f} s), "
+          "the others read from data/<study>/storyboards/")
+    with page_server(notebook, args.port, args.pool, output=None, refill_s=args.refill_s) as server:
+        print(f"Query session: open http://127.0.0.1:{args.port}/ in a browser (Ctrl-C stops the server)", flush=True)
+        try:
+            server.voila.wait()
+        except KeyboardInterrupt:
+            pass
 
 
 def _scaling(args: argparse.Namespace) -> None:

@@ -3,14 +3,69 @@
 Everything is drawn with matplotlib's object API (:func:`prefstudy.evaluation.storyboard.figure_svg`):
 no pyplot, so nothing is registered with a pyplot state that the kernel would display, and
 the SVG of a query is a pure function of the query, whatever else the process draws.
+
+Being a pure function, a storyboard is drawn once for every kernel of a page server: the
+:class:`StoryboardCache` on disk (``data/<study>/storyboards/``), which ``sessions serve``
+fills for the session's episode before the first visitor (:func:`predraw_storyboards`). A
+click then reads two files instead of drawing for 0.4 s, which is what lets twenty
+participants share two cores.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+import hashlib
+import importlib.metadata
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
+
+from ..core.artifacts import atomic_write_bytes
+
+
+class StoryboardCache:
+    """Storyboard SVGs in a folder, shared by every process that draws the same pool: one file per
+    (trajectory, title, longest plan beside it), named by a hash of those and of the drawing code
+    (this module, the storyboard module, matplotlib's version), and holding its own SHA-256, so
+    that a torn or altered file is drawn again, never shown.
+
+    Args:
+        folder: where the files live (created when the first is written).
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = Path(folder)
+        self._code = _drawing_code_digest()
+
+    def key(self, trajectory, title: str, longest: int) -> str:
+        """The file name's hash of one storyboard: ``trajectory`` drawn under ``title``, at the height
+        of a plan of ``longest`` steps (the taller plan of its pair sets the height)."""
+        text = f"{self._code}\0{trajectory!r}\0{title}\0{int(longest)}"
+        return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+    def read(self, key: str) -> bytes | None:
+        """The SVG, or None when it was not drawn yet or its file does not match its hash."""
+        try:
+            data = (self.folder / f"{key}.svg").read_bytes()
+        except OSError:
+            return None
+        digest, _, svg = data.partition(b"\n")
+        return svg if digest.decode("ascii", "replace") == hashlib.sha256(svg).hexdigest() else None
+
+    def write(self, key: str, svg: bytes) -> None:
+        """Store an SVG (atomically: a reader sees the old file, the new one, or none)."""
+        atomic_write_bytes(self.folder / f"{key}.svg", hashlib.sha256(svg).hexdigest().encode() + b"\n" + svg)
+
+
+def _drawing_code_digest() -> str:
+    here = Path(__file__).resolve()
+    digest = hashlib.sha256(importlib.metadata.version("matplotlib").encode())
+    for path in (here, here.parents[1] / "evaluation" / "storyboard.py"):
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
 
 
 class Drawings:
@@ -20,15 +75,17 @@ class Drawings:
 
     Args:
         pool: the trajectory pool the storyboards show.
+        cache: where storyboards drawn before (by any process) are read and new ones kept; None: none.
     """
 
-    def __init__(self, pool) -> None:
+    def __init__(self, pool, cache: StoryboardCache | None = None) -> None:
         self._pool = pool
+        self._cache = cache
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="drawings")
         self._ahead: dict[tuple, Future] = {}
 
     def _storyboards(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> list[bytes]:
-        return storyboards_svg(self._pool, ids, titles)
+        return cached_storyboards(self._pool, ids, titles, self._cache)
 
     def prepare(self, ids: tuple[int, ...], titles: tuple[str, ...]) -> tuple:
         """Start drawing these storyboards (one SVG per trajectory) for a later :meth:`storyboards`;
@@ -60,6 +117,60 @@ def storyboards_svg(pool, ids: tuple[int, ...], titles: tuple[str, ...]) -> list
     shown = [pool.trajectories[i] for i in ids]
     height = storyboard_height(shown)
     return [storyboard_svg([t], [title], height) for t, title in zip(shown, titles)]
+
+
+def _cache_keys(pool, ids: tuple[int, ...], titles: tuple[str, ...], cache: StoryboardCache) -> list[str]:
+    shown = [pool.trajectories[i] for i in ids]
+    longest = max(len(t) for t in shown)
+    return [cache.key(t, title, longest) for t, title in zip(shown, titles)]
+
+
+def cached_storyboards(pool, ids: tuple[int, ...], titles: tuple[str, ...], cache: StoryboardCache | None) -> list[bytes]:
+    """:func:`storyboards_svg`, read from ``cache`` where it has them all (else drawn at the
+    pair's height, and the missing ones kept)."""
+    if cache is None:
+        return storyboards_svg(pool, ids, titles)
+    keys = _cache_keys(pool, ids, titles, cache)
+    found = [cache.read(key) for key in keys]
+    if all(svg is not None for svg in found):
+        return found
+    drawn = storyboards_svg(pool, ids, titles)
+    for key, svg, old in zip(keys, drawn, found):
+        if old is None:
+            cache.write(key, svg)
+    return drawn
+
+
+def page_storyboards(pool, candidates, episode: int, example: tuple[int, int] | None) -> list[tuple[tuple[int, ...], tuple[str, ...]]]:
+    """Every (ids, titles) the page can show for ``episode``: each test pair in both orders as
+    A and B, the instructions' example, and the reveal's plan for every preference."""
+    from .page import EXAMPLE_TITLES, REVEAL_TITLE
+
+    shown = [((int(a), int(b)), ("A", "B")) for pair in candidates.pairs[candidates.episode == episode] for a, b in (pair, pair[::-1])]
+    shown += [] if example is None else [(tuple(example), EXAMPLE_TITLES)]
+    shown += [((int(plan),), (REVEAL_TITLE,)) for plan in sorted(set(pool.optimal[episode]))]
+    return shown
+
+
+def predraw_storyboards(pool, shown: Iterable[tuple[tuple[int, ...], tuple[str, ...]]], cache: StoryboardCache,
+                        workers: int | None = None) -> int:
+    """Draw into ``cache`` every storyboard of ``shown`` that it lacks, on ``workers`` processes
+    (default: every core); returns how many of ``shown`` had to be drawn."""
+    missing = [(ids, titles) for ids, titles in dict.fromkeys(shown)
+               if any(cache.read(key) is None for key in _cache_keys(pool, ids, titles, cache))]
+    count = min(workers or os.cpu_count() or 1, len(missing))
+    if count:
+        # spawned, not forked: the caller may hold threads (a kernel's drawing thread, a model's
+        # handover) whose locks a forked child would inherit taken
+        with ProcessPoolExecutor(max_workers=count, mp_context=multiprocessing.get_context("spawn")) as processes:
+            list(processes.map(_draw_into, [pool] * count, [missing[k::count] for k in range(count)], [cache.folder] * count))
+    return len(missing)
+
+
+def _draw_into(pool, shown: list[tuple[tuple[int, ...], tuple[str, ...]]], folder: Path) -> None:
+    cache = StoryboardCache(folder)
+    for ids, titles in shown:
+        cached_storyboards(pool, ids, titles, cache)
 
 
 def marginal_svg(heads: list[np.ndarray], space, model_marginals: list[np.ndarray] | None = None) -> bytes:

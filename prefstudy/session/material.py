@@ -26,7 +26,8 @@ from ..data.users import ChoiceModel, beta_label, parse_beta
 from ..evaluation.active import LEARNED_MODEL, QueryPool, test_query_pool
 from ..planning.pool import TrajectoryPool, load_pool
 from ..planning.preferences import PreferenceSpace, preference_space
-from .drawings import Drawings
+from .drawings import Drawings, StoryboardCache
+from .model_server import SharedModel
 from .page import EXAMPLE_TITLES, consent_html, example_pair
 from .query import ModelProcess, learned_selection, model_predictor
 
@@ -40,7 +41,8 @@ class PageMaterial:
         candidates: the test split's pairs. choice: the users' choice model.
         assumed_beta: the β the page's exact posterior assumes (None: noise-free).
         consent: the consent screen's HTML. sessions: the folder of session files.
-        predict: the experimenter's model (a child process), or None when it was not trained.
+        predict: the experimenter's model (the page server's shared process, or a child of this
+            kernel), or None when it was not trained.
         learned: the learned posterior's answer probabilities, for a ``learned_`` strategy.
         drawings: the storyboard drawer, the instructions' example already drawn.
     """
@@ -53,7 +55,7 @@ class PageMaterial:
     assumed_beta: float | None
     consent: str
     sessions: Path
-    predict: ModelProcess | None
+    predict: ModelProcess | SharedModel | None
     learned: Any
     drawings: Drawings
 
@@ -61,6 +63,14 @@ class PageMaterial:
         """The keyword arguments of :func:`~prefstudy.session.query.open_session` it supplies."""
         return {"consent": self.consent, "candidates": self.candidates, "choice": self.choice,
                 "assumed_beta": self.assumed_beta, "predict": self.predict, "learned": self.learned}
+
+
+def page_inputs(config: str) -> tuple[StudyConfig, TrajectoryPool, QueryPool]:
+    """The study of ``config``, its trajectory pool and its test pairs (the page's queries)."""
+    study = load_config(config)
+    pool = load_pool(stage_dir(study.name, "02_trajectory_pool") / "trajectory_pool.json")
+    costs = np.asarray(load_npz(stage_dir(study.name, "03_simulated_users") / "costs.npz")["costs"])
+    return study, pool, test_query_pool(pool.episode_index, costs, study)
 
 
 @functools.cache
@@ -72,14 +82,11 @@ def page_material(config: str, assumed_beta: str, episode: int) -> PageMaterial:
         config: the run's config file. assumed_beta: the β label (``"10"``, ``"none"``).
         episode: the episode whose example pair the instructions show.
     """
-    study = load_config(config)
+    study, pool, candidates = page_inputs(config)
     space = preference_space(study)
-    pool = load_pool(stage_dir(study.name, "02_trajectory_pool") / "trajectory_pool.json")
     users = stage_dir(study.name, "03_simulated_users")
-    costs = np.asarray(load_npz(users / "costs.npz")["costs"])
-    candidates = test_query_pool(pool.episode_index, costs, study)
     beta = parse_beta(assumed_beta)
-    drawings = Drawings(pool)
+    drawings = Drawings(pool, storyboard_cache(study))
     pair = example_pair(candidates, episode)
     if pair is not None:
         drawings.prepare(pair, EXAMPLE_TITLES)  # on the drawing thread, which imports matplotlib first
@@ -88,6 +95,11 @@ def page_material(config: str, assumed_beta: str, episode: int) -> PageMaterial:
         consent=consent_html(config), sessions=data_root() / study.name / "sessions",
         predict=model_predictor(study, space, pool, stage_dir(study.name, "05_train_model"), LEARNED_MODEL.format(beta_label(beta))),
         learned=learned_selection(study, candidates), drawings=drawings)
+
+
+def storyboard_cache(study: StudyConfig) -> StoryboardCache:
+    """The study's storyboards on disk, shared by every kernel of its page server."""
+    return StoryboardCache(data_root() / study.name / "storyboards")
 
 
 def page_material_ahead(config: str, assumed_beta: str, episode: int) -> PageMaterial | None:

@@ -110,6 +110,7 @@ SCREENS = ("consent", "instructions", "query", "state", "reveal", "finished", "e
 BIG_BUTTON = {"width": "220px", "height": "46px"}
 PICTURE = {"width": "49.5%", "height": "auto"}
 EXAMPLE_TITLES = ("Example A", "Example B")
+REVEAL_TITLE = "The robot's plan for you"
 
 
 def example_pair(candidates, episode: int) -> tuple[int, int] | None:
@@ -248,14 +249,14 @@ class QueryPage:
     def _show_state(self) -> None:
         self._display("state", "state")
         best = self.session.map_preference()
-        self.drawings.prepare((self.pool.optimal[self.session.session.episode][best],), ("The robot's plan for you",))
+        self.drawings.prepare((self.pool.optimal[self.session.session.episode][best],), (REVEAL_TITLE,))
 
     def _show_reveal(self) -> None:
         best = self.session.reveal()
         if self.session.elsewhere:
             return self._show_elsewhere()
         self.plan.value = self.drawings.storyboards((self.pool.optimal[self.session.session.episode][best],),
-                                                    ("The robot's plan for you",))[0]
+                                                    (REVEAL_TITLE,))[0]
         self.inferred.value = (f"<h2>What the robot inferred from your answers</h2><p data-preference='{best}'>"
                                f"{preference_words(self.space, best)}</p>")
         self._display("reveal", "reveal", preference=best)
@@ -295,10 +296,12 @@ class QueryPage:
         history = "".join(f"<tr><td>{a['query']}</td><td>{a['pair'][0]}/{a['pair'][1]}</td><td>{a['answer']}</td>"
                           f"<td>{html.escape(a['answered_at'][11:19])}</td></tr>" for a in record.answers)
         path = session_path(session.folder, record.session_id)
+        model_problem = "" if not session.model_error else (
+            f"<br><span class='model-error' style='color:#b03a2e'>learned model: {html.escape(session.model_error)}</span>")
         self.panel.children = (
             w.HTML(f"<div style='line-height:1.35'><h4 style='margin:0 0 4px 0'>Experimenter</h4><div class='experimenter' "
                    f"style='font-size:0.85em;overflow-wrap:anywhere'>session {record.session_id} ({record.mode})<br>"
-                   f"query chosen by: {chooser}{pair}<br>file: {html.escape(str(path))}</div></div>"),
+                   f"query chosen by: {chooser}{pair}<br>file: {html.escape(str(path))}{model_problem}</div></div>"),
             w.Image(value=chart, format="svg+xml", layout={"width": "100%"}),
             w.HTML(f"<table class='answers' style='font-size:0.8em;line-height:1.3'><tr><th>#</th><th>A/B</th><th>answer</th>"
                    f"<th>at (UTC)</th></tr>{history}</table>"))
@@ -351,11 +354,13 @@ def session_widgets(session: QuerySession, material, experimenter: bool = False)
     return QueryPage(session, material.pool, material.space, experimenter, material.consent, material.drawings).widget
 
 
-def write_participant_notebook(source: Path, target: Path, strategy: str | None = None, assumed_beta: str | None = None) -> Path:
+def write_participant_notebook(source: Path, target: Path, strategy: str | None = None, assumed_beta: str | None = None,
+                               config: str | None = None) -> Path:
     """The notebook Voilà serves: ``source`` without its cells tagged ``reader`` (notebook 09's
     note to the reader, which participants must not see; Voilà itself cannot leave a
-    markdown cell out), written atomically; ``strategy`` and ``assumed_beta`` replace the
-    parameters cell's defaults (the experimenter's choice, never the URL's)."""
+    markdown cell out), written atomically; ``strategy``, ``assumed_beta`` and ``config`` (the
+    study a URL without ``?config=`` gets) replace the parameters cell's defaults (the
+    experimenter's choice, never the URL's)."""
     from ..core.artifacts import atomic_write_text
     from ..data.users import parse_beta
     from ..evaluation.active import SESSION_STRATEGIES
@@ -366,7 +371,8 @@ def write_participant_notebook(source: Path, target: Path, strategy: str | None 
         raise ConfigError(f"sessions page: --strategy {strategy!r}; use one of {', '.join(SESSION_STRATEGIES)}")
     if assumed_beta is not None:
         assumed_beta = beta_label(parse_beta(assumed_beta))  # "1.0" is "1"; a β the page cannot read fails here
-    overrides = {name: value for name, value in (("strategy", strategy), ("assumed_beta", assumed_beta)) if value is not None}
+    overrides = {name: value for name, value in (("strategy", strategy), ("assumed_beta", assumed_beta), ("config", config))
+                 if value is not None}
     cell = next((c for c in notebook["cells"] if "parameters" in c.get("metadata", {}).get("tags", [])), None)
     if cell is None:
         raise ConfigError(f"{source}: no cell tagged 'parameters'; the page's settings live there")

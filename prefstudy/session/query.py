@@ -123,6 +123,7 @@ class QuerySession:
         self.error: str | None = None
         self.elsewhere = False  # another window saved this session since this one read it
         self.model_marginals: list[np.ndarray] | None = None
+        self.model_error: str | None = None  # the model's last failure: its MAP is not recorded, the answer is
         self.current = None if self.done else self._next()
         self.asked_at: str | None = None
 
@@ -206,8 +207,12 @@ class QuerySession:
                                      "asked_at": self.asked_at or now(), "answered_at": now()})
         robot_map = {"exact_posterior_map": self.map_preference(), "model": None, "model_map": None}
         if self.predict is not None:
-            name, self.model_marginals, predicted = self.predict(self.pairs[self.asked][None, :, :], self.choices()[None, :])
-            robot_map.update(model=name, model_map=int(predicted))
+            try:
+                name, self.model_marginals, predicted = self.predict(self.pairs[self.asked][None, :, :], self.choices()[None, :])
+                robot_map.update(model=name, model_map=int(predicted))
+                self.model_error = None
+            except ArtifactError as error:  # the experimenter's model is gone: the participant's answer still counts
+                self.model_marginals, self.model_error = None, str(error)
         self.session.answers[-1]["robot_map"] = robot_map
         self.session.complete = self.done
         if not self.save():
@@ -345,7 +350,10 @@ def _serve_predictions(parent: int) -> None:
     die_with_parent(parent)
     source, sink = sys.stdin.buffer, sys.stdout.buffer
     sys.stdout = sys.stderr  # whatever the model prints must not corrupt the replies
-    load, args = pickle.load(source)
+    try:
+        load, args = pickle.load(source)
+    except EOFError:  # the parent ended before it sent the model's load
+        return
     try:
         predict, error = load(*args), None
     except Exception as failure:  # noqa: BLE001 - sent to the parent, which raises it
@@ -395,10 +403,14 @@ def learned_selection(config, candidates: QueryPool) -> Callable[[float | None],
     return lambda beta: load_learned_likelihood(path, candidates, beta_label(beta))
 
 
-def model_predictor(config, space, pool, models_folder: Path, name: str) -> ModelProcess | None:
-    """A trained model's marginals and MAP for :class:`QuerySession`, loaded in a child process
-    (see :class:`ModelProcess`), or None when ``name`` was not trained. Any number of queries
+def model_predictor(config, space, pool, models_folder: Path, name: str):
+    """A trained model's marginals and MAP for :class:`QuerySession`: on the page server's
+    shared model process when there is one (:mod:`prefstudy.session.model_server`), else loaded
+    in this kernel's own child process (:class:`ModelProcess`); None when ``name`` was not trained. Any number of queries
     works for ``set`` and ``compositional`` models."""
+    from .model_server import shared_model
+
     if not (Path(models_folder) / name / "best_model.pt").is_file():
         return None
-    return ModelProcess(_load_model, config, space, pool, Path(models_folder), name)
+    shared = shared_model(_load_model, config, space, pool, Path(models_folder), name)
+    return shared if shared is not None else ModelProcess(_load_model, config, space, pool, Path(models_folder), name)
