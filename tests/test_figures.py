@@ -10,8 +10,9 @@ import pytest
 from prefstudy.chain.notebook import frame_html, summary_text
 from prefstudy.data.targets import distinct_pmf_examples
 from prefstudy.evaluation.figures import PNG_DPI, save_figure
+from prefstudy.evaluation.kitchen_map import map_labels
 from prefstudy.evaluation.results import seen_unseen
-from prefstudy.evaluation.storyboard import _labels, place_markers, state_words
+from prefstudy.evaluation.storyboard import place_markers, state_words
 from prefstudy.evaluation.table import beta_columns, number, table1_cells, table1_html
 from prefstudy.planning.domain_files import pddl_excerpt
 from prefstudy.planning.kitchen import CABS, FRIDGE, START
@@ -60,7 +61,7 @@ def test_storyboard_markers_never_overlap_each_other_or_a_label():
     for i, a in enumerate(spots):
         for b in spots[i + 1:]:
             assert np.hypot(*(a - b)) >= 0.34 - 1e-9
-        for label in _labels().values():
+        for label in map_labels().values():
             assert np.hypot(*(a - np.array(label))) >= 0.17 + 0.16 - 1e-9
     assert [tuple(s) for s in place_markers(places)] == [tuple(s) for s in spots]  # the same plan, the same drawing
 

@@ -1,7 +1,7 @@
 """The storyboard: a trajectory as a participant reads it, shared by notebooks 02 and 03 and
 the query page.
 
-The kitchen from above on the left (each receptacle filled by its state at the end, its
+The kitchen from above on the left (:mod:`.kitchen_map`, each receptacle filled by its state at the end, its
 outline dashed where it was open at the start; the robot's legs as curved arrows; each
 skill a numbered dot in its action's colour, placed so that no dot covers another or a
 label) and, on the right, the state before, the numbered steps in words and the state after,
@@ -19,23 +19,29 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_svg import FigureCanvasSVG
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import FancyArrowPatch, Patch, Rectangle
+from matplotlib.patches import FancyArrowPatch, Patch
 
 from ..planning.kitchen import BOWL, FRIDGE, FRUIT, GOALS, OBJECT_START, POSITIONS, RECEPTACLES, START, is_fridge
 from ..planning.trajectory import Trajectory
+from .kitchen_map import (
+    CLOSED_FILL,
+    COUNTER,
+    OPEN_FILL,
+    START_COLOUR,
+    TABLE,
+    X_LIMITS,
+    Y_LIMITS,
+    draw_kitchen,
+    map_labels,
+    receptacle_box,
+)
 
 # One colour per kind of action, the same in the map, the list of steps and the legend.
 ACTION_COLOURS = {"go to": "#5d6d7e", "open": "#d35400", "close": "#1f618d", "pick up": "#1e8449", "put": "#7d3c98"}
 OBJECT_WORDS = {BOWL: "the bowl", FRUIT: "the apple"}
-OPEN_FILL, CLOSED_FILL = "#fbe3b0", "#a9c4dc"
 FONT_SIZE = 9  # every storyboard's text, whatever the plan's length
 LINE_INCHES = 0.19  # height of one line in the list of steps
 PANEL_WIDTH = 6.6  # inches per storyboard
-
-# Map geometry (metres): a receptacle's box, and where its name sits.
-_TABLE = (0.95, 0.15, 0.95, 0.8)
-_COUNTER = (-1.55, 3.5, 2.15, 0.25)
-_X_LIMITS, _Y_LIMITS = (-2.75, 2.15), (-0.35, 4.35)
 
 
 def place_words(location: str) -> str:
@@ -113,21 +119,6 @@ def storyboard_height(trajectories: list[Trajectory]) -> float:
     return max(_content_inches(t) for t in trajectories) + LEGEND_INCHES
 
 
-def _receptacle_box(receptacle: str) -> tuple[float, float, float, float]:
-    x, y = POSITIONS[receptacle]
-    w, h = (0.5, 0.6) if is_fridge(receptacle) else (0.45, 0.2)
-    return x - w / 2, y - h / 2 + (0.2 if is_fridge(receptacle) else 0.1), w, h
-
-
-def _labels() -> dict[str, tuple[float, float]]:
-    """Where each map label sits (metres), by its text."""
-    out = {"table": (_TABLE[0] + _TABLE[2] / 2, _TABLE[1] - 0.12), "start": (POSITIONS[START][0], POSITIONS[START][1] - 0.3)}
-    for r in RECEPTACLES:
-        x, y = POSITIONS[r]
-        out["fridge" if is_fridge(r) else r.rsplit("_", 1)[1]] = (x, y + (0.62 if is_fridge(r) else 0.34))
-    return out
-
-
 def _clear_of_box(point: np.ndarray, box: tuple[float, float, float, float], margin: float) -> bool:
     x, y, w, h = box
     dx = max(x - point[0], 0.0, point[0] - (x + w))
@@ -140,8 +131,8 @@ def place_markers(places: list[str], radius: float = 0.17) -> list[np.ndarray]:
     nearest free spot around its place, clear of every earlier dot, of every label and of the
     receptacles' boxes, inside the map (a fixed search order: the same plan, the same
     drawing)."""
-    labels = [np.array(p) for p in _labels().values()]
-    boxes = [_receptacle_box(r) for r in RECEPTACLES] + [_TABLE, _COUNTER]
+    labels = [np.array(p) for p in map_labels().values()]
+    boxes = [receptacle_box(r) for r in RECEPTACLES] + [TABLE, COUNTER]
     placed: list[np.ndarray] = []
     angles = -np.pi / 2 + np.arange(16) * (2 * np.pi / 16)  # start below the place, then around it
     for where in places:
@@ -150,8 +141,8 @@ def place_markers(places: list[str], radius: float = 0.17) -> list[np.ndarray]:
         for ring in np.arange(0.0, 2.0, 2 * radius * 0.55):
             for angle in angles if ring else angles[:1]:
                 spot = anchor + ring * np.array([np.cos(angle), np.sin(angle)])
-                inside = _X_LIMITS[0] + radius <= spot[0] <= _X_LIMITS[1] - radius and \
-                    _Y_LIMITS[0] + radius <= spot[1] <= _Y_LIMITS[1] - radius
+                inside = X_LIMITS[0] + radius <= spot[0] <= X_LIMITS[1] - radius and \
+                    Y_LIMITS[0] + radius <= spot[1] <= Y_LIMITS[1] - radius
                 if inside and all(np.hypot(*(spot - p)) >= 2 * radius for p in placed) \
                         and all(np.hypot(*(spot - q)) >= radius + 0.16 for q in labels) \
                         and all(_clear_of_box(spot, b, radius) for b in boxes):
@@ -167,7 +158,7 @@ def legend_handles() -> list:
     """What the colours, fills and outlines mean."""
     dots = [Line2D([], [], marker="o", ls="", ms=9, color=c, label=k) for k, c in ACTION_COLOURS.items() if k != "go to"]
     return [*dots,
-            Line2D([], [], color="#c0392b", lw=1.2, marker=">", ms=5, label="robot's path"),
+            Line2D([], [], color=START_COLOUR, lw=1.2, marker=">", ms=5, label="robot's path"),
             Patch(facecolor=OPEN_FILL, edgecolor="k", hatch="//", label="open at the end"),
             Patch(facecolor=CLOSED_FILL, edgecolor="k", label="closed at the end"),
             Patch(facecolor="white", edgecolor="k", ls="--", label="open at the start")]
@@ -181,15 +172,8 @@ def draw_storyboard(ax: Axes, trajectory: Trajectory, title: str = "", legend: b
     content = _content_inches(trajectory)
     kitchen = ax.inset_axes([0.0, 1 - MAP_INCHES / height, 0.47, MAP_INCHES / height])
     kitchen.set_anchor("NW")
-    kitchen.add_patch(Rectangle(_TABLE[:2], *_TABLE[2:], color="#d9c3a5", zorder=0))
-    kitchen.add_patch(Rectangle(_COUNTER[:2], *_COUNTER[2:], color="#bbbbbb", zorder=0))
-    for r in RECEPTACLES:
-        opened = open_at_end(trajectory, r)
-        kitchen.add_patch(Rectangle(_receptacle_box(r)[:2], *_receptacle_box(r)[2:], facecolor=OPEN_FILL if opened else CLOSED_FILL,
-                                    edgecolor="k", hatch="//" if opened else None, lw=1.3,
-                                    ls="--" if open_at_start(trajectory, r) else "-", zorder=1))
-    for text, (x, y) in _labels().items():
-        kitchen.text(x, y, text, ha="center", va="center", fontsize=FONT_SIZE, zorder=4)
+    draw_kitchen(kitchen, FONT_SIZE, [r for r in RECEPTACLES if open_at_end(trajectory, r)],
+                 [r for r in RECEPTACLES if open_at_start(trajectory, r)])
     here, dots = START, []
     legs = []
     for i, step in enumerate(trajectory.steps, 1):
@@ -201,20 +185,14 @@ def draw_storyboard(ax: Axes, trajectory: Trajectory, title: str = "", legend: b
             dots.append((i, kind, here))
     for source, target in legs:  # curved, so that a leg and its way back stay apart
         kitchen.add_patch(FancyArrowPatch(POSITIONS[source], POSITIONS[target], connectionstyle="arc3,rad=0.18",
-                                          arrowstyle="-|>,head_length=4,head_width=2.5", color="#c0392b", lw=1.1,
+                                          arrowstyle="-|>,head_length=4,head_width=2.5", color=START_COLOUR, lw=1.1,
                                           alpha=0.75, shrinkA=4, shrinkB=6, zorder=2))
-    kitchen.plot(*POSITIONS[START], "o", color="#c0392b", ms=7, zorder=3)
     for (i, kind, where), spot in zip(dots, place_markers([w for _, _, w in dots])):
         anchor = np.array(POSITIONS[where]) - np.array([0.0, 0.25])
         if np.hypot(*(spot - anchor)) > 0.3:
             kitchen.plot([anchor[0], spot[0]], [anchor[1], spot[1]], color=ACTION_COLOURS[kind], lw=0.8, zorder=4)
         kitchen.text(*spot, str(i), fontsize=FONT_SIZE - 1, ha="center", va="center", color="white", fontweight="bold", zorder=5,
                      bbox={"boxstyle": "circle,pad=0.18", "fc": ACTION_COLOURS[kind], "ec": "none"})
-    kitchen.set_xlim(*_X_LIMITS)
-    kitchen.set_ylim(*_Y_LIMITS)
-    kitchen.set_aspect("equal")
-    kitchen.set_xticks([])
-    kitchen.set_yticks([])
     line = LINE_INCHES / height
     y = 1.0
     lines = [(state_words(trajectory, True), "#555555", "italic")]
