@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import functools
 import io
+import textwrap
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from ..core.artifacts import atomic_write_bytes, record_figure
@@ -53,6 +55,30 @@ def styled(draw):
 def beta_words(label: str, who: str = "β") -> str:
     """"β = ∅", "β = 10", ...: the one way every figure and table writes a noise level."""
     return f"{who} = {beta_md(label)}"
+
+
+def panel_grid(panels: int, size: tuple[float, float], columns: int = 3, spare: bool = False,
+               sharey: bool = True) -> tuple[Figure, list[Axes], Axes | None]:
+    """A figure of ``panels`` panels of ``size`` inches, at most ``columns`` a row: a figure is
+    shown shrunk to its reader's width (about 9 in at 100 px per inch, see
+    :mod:`prefstudy.evaluation.legibility`), so panels wrap onto rows rather than shrink the
+    text below 8 px.
+
+    Returns:
+        The figure, its panels in reading order, and (``spare``) one more cell with its axis off
+        for a legend or a note (None otherwise). Cells beyond those are removed.
+    """
+    cells = panels + int(spare)
+    cols = min(columns, cells)
+    rows = -(-cells // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(size[0] * cols, size[1] * rows), squeeze=False, sharey=sharey)
+    flat = list(axes.flat)
+    for ax in flat[cells:]:
+        ax.remove()
+    extra = flat[panels] if spare else None
+    if extra is not None:
+        extra.axis("off")
+    return fig, flat[:panels], extra
 
 
 def save_figure(fig: Figure, path: Path) -> None:
@@ -276,20 +302,22 @@ def active_query_figure(curves: pd.DataFrame, metric: str = "TPR") -> Figure:
     matched = beta_order(part.beta[part.beta == part.assumed])
     wrong = list(dict.fromkeys((b, a) for b, a in zip(part.beta, part.assumed) if a != b))
     panels = [(b, b) for b in matched] + wrong
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.1 * len(panels), 3.4), sharey=True, squeeze=False)
+    fig, axes, key = panel_grid(len(panels), (3.1, 2.9), spare=True)
     widest = 0.0
-    for ax, (beta, assumed) in zip(axes[0], panels):
+    for k, (ax, (beta, assumed)) in enumerate(zip(axes, panels)):
         widest = max(widest, _strategy_lines(ax, part[(part.beta == beta) & (part.assumed == assumed)]))
         title = beta_words(beta, "users' β")
         ax.set_title(title if beta == assumed else f"{title},\nassumed {beta_words(assumed)} (misspecified)")
         ax.set_xlabel("queries asked")
         ax.set_xticks(range(1, int(part.queries.max()) + 1))
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel(f"{metric} of the posterior's MAP")
-    axes[0, 0].legend(title="strategy")
-    fig.text(0.5, -0.01, f"Bands: 95% bootstrap intervals over sessions (at most ±{widest:.3f}, so some are narrower than the "
-             "lines); markers are nudged sideways so that strategies asking the same queries both show.", ha="center",
-             va="top", fontsize=8)
+        if k % 3 == 0:
+            ax.set_ylabel(f"{metric} of the\nposterior's MAP")
+    key.legend(*axes[0].get_legend_handles_labels(), title="strategy", loc="upper left", borderaxespad=0)
+    key.text(0.0, 0.38, "\n".join(textwrap.wrap(f"Bands: 95% bootstrap intervals over sessions (at most ±{widest:.3f}, so some are "
+                                                 "narrower than the lines); markers are nudged sideways so that strategies asking "
+                                                 "the same queries both show.", 44)),
+             transform=key.transAxes, va="top", fontsize=8)
     fig.tight_layout()
     return fig
 
