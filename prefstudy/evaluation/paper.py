@@ -8,12 +8,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from .figures import styled
+from .figures import panel_grid, styled
 from .table import PAPER_LEVELS, TABLE1_COLUMNS, beta_md, estimate_html, learned_models, number
 
 PAPER_TABLE1 = Path(__file__).resolve().parents[1] / "data" / "reference" / "paper_table1.csv"
@@ -100,8 +99,8 @@ def versus_markdown(readings: dict[str, pd.DataFrame]) -> str:
 def paper_scatter_figure(readings: dict[str, pd.DataFrame]) -> Figure:
     """Ours against the paper's value for every cell, one panel per reading: the paper's 88
     model cells (TPR and AOR) and its 8 PR cells, with the diagonal."""
-    fig, axes = plt.subplots(1, len(readings), figsize=(4.2 * len(readings), 4.3), squeeze=False, sharey=True)
-    for ax, (name, v) in zip(axes[0], readings.items()):
+    fig, axes, _ = panel_grid(len(readings), (4.2, 4.3), columns=2)
+    for k, (ax, (name, v)) in enumerate(zip(axes, readings.items())):
         for metric, marker in (("TPR", "o"), ("AOR", "s")):
             part = v[(v.metric == metric) & v.model.isin(PAPER_MODELS)]
             ax.scatter(part.paper, part.ours, marker=marker, s=22, alpha=0.75, label=f"models, {metric}")
@@ -111,12 +110,13 @@ def paper_scatter_figure(readings: dict[str, pd.DataFrame]) -> Figure:
         stats = agreement(v)
         ax.set_title(f"{name}\nρ = {stats['spearman_rho']:.2f}, mean |Δ| = {stats['mean_abs_delta']:.2f} (models)")
         ax.set_xlabel("the paper's value")
+        if k % 2 == 0:
+            ax.set_ylabel("ours (this run)")
         ax.set_xlim(-0.02, 1.02)
         ax.set_ylim(-0.02, 1.02)
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("ours (this run)")
-    axes[0, 0].legend(loc="upper left")
+    axes[0].legend(loc="upper left")
     fig.tight_layout()
     return fig
 
