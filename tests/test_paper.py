@@ -73,7 +73,7 @@ def test_seed_cells_and_claims_across_seeds():
     cells = seed_cells(by_seed)
     assert cells.loc[("single_none", "none"), "range"] == pytest.approx(0.04)
     assert cells.loc[("distribution_none", "none"), "mean"] == pytest.approx(0.24)
-    assert seed_view(cells).loc["single_none", "β_eval = ∅"] == "0.220 (0.200–0.240)"
+    assert seed_view(cells).loc["Single Target† β_train=∅", "β_eval = ∅"] == "0.220 (0.200–0.240)"
     claim = Claim("RQ3", "t", Cell("distribution_none", "none"), ">", Cell("single_none", "none"))
     table = claims_across_seeds(by_seed, [claim])
     assert list(table.iloc[0][["seed 0", "seed 1", "seed 2"]]) == ["holds", "does not hold", "holds"]

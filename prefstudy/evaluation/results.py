@@ -20,6 +20,7 @@ from .table import (
     extension_columns,
     learned_models,
     levels_of,
+    model_rows,
     table1_columns,
     table1_latex,
     table1_markdown,
@@ -51,7 +52,7 @@ def bayes_ratio(rows: pd.DataFrame) -> pd.DataFrame:
     tpr = rows[rows.metric == "TPR"].pivot_table(index="model", columns="beta_eval", values="estimate")
     ratio = tpr.div(tpr.loc["Bayes-optimal"], axis=1)
     order = [m for m in _model_order(levels_of(rows)) if m in ratio.index and m != "Bayes-optimal"]
-    return beta_columns(ratio.loc[order]).rename_axis(index="model")
+    return model_rows(beta_columns(ratio.loc[order]).rename_axis(index="model"))
 
 
 def write_table1(cells: pd.DataFrame, folders: list[Path], stem: str = "table1", columns: tuple | None = None) -> str:
@@ -127,7 +128,7 @@ def ceiling_table(rows: pd.DataFrame) -> pd.DataFrame:
         out.append(row)
     frame = pd.DataFrame(out).set_index("model")
     frame.columns = pd.MultiIndex.from_tuples(frame.columns, names=["", "beta_eval"])
-    return beta_columns(frame.astype(float))
+    return model_rows(beta_columns(frame.astype(float)))
 
 
 def split_comparison(rows: dict[str, pd.DataFrame], metric: str = "TPR") -> pd.DataFrame:
@@ -188,7 +189,7 @@ def selection_view(selection: pd.DataFrame) -> pd.DataFrame:
     out.columns = pd.MultiIndex.from_tuples([(s, "kept epoch" if q == "epoch" else "test TPR, β_eval = ∅", r) for s, q, r in order],
                                             names=["split", "", "rule"])
     models = [m for _, _, m in table1_columns(split_model_name(m)[2] for m in out.index) if m in out.index]
-    return out.loc[models]
+    return model_rows(out.loc[models])
 
 
 def split_figure(table: pd.DataFrame) -> Figure:
@@ -225,7 +226,7 @@ def split_view(table: pd.DataFrame) -> pd.DataFrame:
         index = part.index
     frame = pd.DataFrame(out, index=index).rename_axis(index="model")
     frame.columns.name = f"TPR: {names[0]} → {names[1]}"
-    return frame
+    return model_rows(frame)
 
 
 def robustness_table(matched: pd.DataFrame, other: pd.DataFrame, models: list[str], names: tuple[str, str]) -> pd.DataFrame:

@@ -12,7 +12,7 @@ import pandas as pd
 from ..core.config import StudyConfig, load_config
 from .claims import Claim, evaluate_claims
 from .paper import PAPER_MODELS
-from .table import beta_md, beta_order
+from .table import beta_md, beta_order, model_rows
 
 
 def seed_cells(rows_by_seed: dict[int, pd.DataFrame], metric: str = "TPR") -> pd.DataFrame:
@@ -48,7 +48,7 @@ def seed_view(cells: pd.DataFrame) -> pd.DataFrame:
         index = part.index
     frame = pd.DataFrame(out, index=index).rename_axis(index="model")
     frame.columns.name = f"TPR over {sum(c.startswith('seed ') for c in cells.columns)} training seeds: mean (min–max)"
-    return frame
+    return model_rows(frame)
 
 
 def claims_across_seeds(rows_by_seed: dict[int, pd.DataFrame], claims: list[Claim]) -> pd.DataFrame:

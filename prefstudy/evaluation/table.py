@@ -135,6 +135,21 @@ def extension_columns(levels: Iterable[str] = PAPER_LEVELS) -> tuple[tuple[str, 
     )
 
 
+def model_label(model: str) -> str:
+    """A trained model as Table I or its extension heads its column: ``single_none`` is
+    "Single Target† β_train=∅"; any other name (a baseline, ``PR``) is itself."""
+    beta = model.rpartition("_")[2]
+    for group, beta_train, name in (*table1_columns([beta]), *extension_columns([beta])):
+        if name == model and beta_train != "N/A":
+            return f"{group} β_train={beta_md(beta_train)}"
+    return model
+
+
+def model_rows(table: pd.DataFrame) -> pd.DataFrame:
+    """A table indexed (also) by model names, its models written by :func:`model_label`."""
+    return table.rename(index=model_label)
+
+
 def learned_models(columns: Iterable[tuple[str, str, str]]) -> list[str]:
     """The trained models of a column layout (those with a beta_train)."""
     return [m for _, b, m in columns if b != "N/A"]
