@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 from ..core.artifacts import atomic_write_text, read_manifest, stage_dir
 from ..core.config import StudyConfig, split_model_name
 from ..data.users import beta_levels
-from .figures import styled
+from .figures import panel_grid, styled
 from .table import (
     beta_columns,
     beta_md,
@@ -20,6 +20,7 @@ from .table import (
     extension_columns,
     learned_models,
     levels_of,
+    model_label,
     model_rows,
     table1_columns,
     table1_latex,
@@ -192,26 +193,30 @@ def selection_view(selection: pd.DataFrame) -> pd.DataFrame:
     return model_rows(out.loc[models])
 
 
+@styled
 def split_figure(table: pd.DataFrame) -> Figure:
-    """TPR under the two splits per model, one panel per beta_eval (from split_comparison)."""
+    """TPR under the two splits per model, one panel per beta_eval, two panels a row (from
+    split_comparison); the models by their Table I labels."""
     names = [c for c in table.columns if "−" not in c]
     levels = beta_order(table.index.get_level_values(1))
-    fig, axes = plt.subplots(1, len(levels), figsize=(3.4 * len(levels), 0.22 * len(table) / max(len(levels), 1) + 1.8),
-                             sharey=True, squeeze=False)
-    for ax, beta in zip(axes[0], levels):
+    rows = len(table) / max(len(levels), 1)
+    fig, axes, _ = panel_grid(len(levels), (3.6, 0.2 * rows + 1.0), columns=2)
+    for ax, beta in zip(axes, levels):
         part = table.xs(beta, level="beta_eval")
         y = np.arange(len(part))
         for k, name in enumerate(names):
             ax.barh(y + (k - 0.5) * 0.4, part[name], height=0.4, label=name)
-        ax.set_yticks(y, part.index)
+        ax.set_yticks(y, [model_label(m) for m in part.index])
         ax.set_xlim(0, 1)
         ax.set_title(f"β_eval = {beta_md(beta)}")
         ax.set_xlabel("TPR")
         ax.grid(axis="x", alpha=0.3)
-    axes[0, 0].invert_yaxis()
-    handles, labels = axes[0, 0].get_legend_handles_labels()
+    axes[0].invert_yaxis()
+    handles, labels = axes[0].get_legend_handles_labels()
+    legend_inches = 0.55
+    fig.set_figheight(fig.get_figheight() + legend_inches)
     fig.legend(handles, labels, title="split", loc="lower center", ncol=len(names), bbox_to_anchor=(0.5, 0.0))
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    fig.tight_layout(rect=(0, legend_inches / fig.get_figheight(), 1, 1))
     return fig
 
 
