@@ -21,6 +21,8 @@ from matplotlib.figure import Figure
 from ..core.artifacts import PROJECT_ROOT, atomic_write_text, read_manifest, stage_dir
 from ..core.config import StudyConfig, load_config
 from ..core.errors import ArtifactError
+from .figures import panel_grid
+from .table import model_label
 
 SCALING_CONFIGS = "configs/scaling_*.yaml"
 SCALING_CSV = PROJECT_ROOT / "figures" / "scaling" / "scaling.csv"
@@ -145,11 +147,11 @@ def scaling_figure(table: pd.DataFrame) -> Figure:
     reference = paper_table1()
     paper = reference[(reference.metric == "TPR") & (reference.beta_eval == "none")].set_index("model").paper
     models = list(dict.fromkeys(table.model))
-    fig, axes = plt.subplots(1, len(models), figsize=(4.2 * len(models), 4.0), squeeze=False, sharey=True)
+    fig, axes, legend_cell = panel_grid(len(models), (4.2, 3.6), columns=2, spare=True)
     columns = ["sizes", "patience", "learning_rate", "split"]
     settings = list(dict.fromkeys(table[columns].itertuples(index=False, name=None)))
     colours = dict(zip(settings, plt.rcParams["axes.prop_cycle"].by_key()["color"] * 3))
-    for ax, model in zip(axes[0], models):
+    for k, (ax, model) in enumerate(zip(axes, models)):
         part = table[table.model == model]
         for key, group in part.groupby(columns, sort=False):
             group = group.sort_values("train sequences")
@@ -167,24 +169,21 @@ def scaling_figure(table: pd.DataFrame) -> Figure:
         sequences = sorted(set(table["train sequences"]))
         ax.set_xticks(sequences, [f"{n:,}" for n in sequences], rotation=30 if len(sequences) > 3 else 0)
         ax.minorticks_off()
-        ax.set_title(model)
+        ax.set_title(model_label(model))
+        if k % 2 == 0:
+            ax.set_ylabel("TPR at β = ∅ (filled, solid: test;\nhollow, dotted: train)")
         ax.set_xlabel("distinct training sequences")
         ax.set_ylim(0, 1)
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel("TPR at β = ∅ (filled, solid: test;\nhollow, dotted: train)")
     handles, labels = [], []
-    for ax in axes[0]:  # every setting once, and the paper's line
+    for ax in axes:  # every setting once, and the paper's line
         for handle, label in zip(*ax.get_legend_handles_labels()):
             if label not in labels:
                 handles.append(handle)
                 labels.append(label)
-    columns_in_legend = min(3, len(labels))
-    legend_inches = 0.25 * int(np.ceil(len(labels) / columns_in_legend)) + 0.2  # its rows, below the axis labels
-    fig.set_figheight(fig.get_figheight() + legend_inches)
-    fig.legend(handles, labels, loc="lower center", ncol=columns_in_legend, bbox_to_anchor=(0.5, 0.0))
-    fig.tight_layout(rect=(0, legend_inches / fig.get_figheight(), 1, 1))
+    legend_cell.legend(handles, labels, loc="center", title="setting", borderaxespad=0)
+    fig.tight_layout()
     return fig
-
 
 
 def read_scaling_csv(path: Path = SCALING_CSV) -> pd.DataFrame:
