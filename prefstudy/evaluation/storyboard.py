@@ -39,7 +39,7 @@ from .kitchen_map import (
 # One colour per kind of action, the same in the map, the list of steps and the legend.
 ACTION_COLOURS = {"go to": "#5d6d7e", "open": "#d35400", "close": "#1f618d", "pick up": "#1e8449", "put": "#7d3c98"}
 OBJECT_WORDS = {BOWL: "the bowl", FRUIT: "the apple"}
-FONT_SIZE = 9  # every storyboard's text, whatever the plan's length
+FONT_SIZE = 9  # every storyboard's text, none smaller, whatever the plan's length (9 px where a notebook shows two side by side)
 LINE_INCHES = 0.19  # height of one line in the list of steps
 PANEL_WIDTH = 6.6  # inches per storyboard
 
@@ -191,7 +191,7 @@ def draw_storyboard(ax: Axes, trajectory: Trajectory, title: str = "", legend: b
         anchor = np.array(POSITIONS[where]) - np.array([0.0, 0.25])
         if np.hypot(*(spot - anchor)) > 0.3:
             kitchen.plot([anchor[0], spot[0]], [anchor[1], spot[1]], color=ACTION_COLOURS[kind], lw=0.8, zorder=4)
-        kitchen.text(*spot, str(i), fontsize=FONT_SIZE - 1, ha="center", va="center", color="white", fontweight="bold", zorder=5,
+        kitchen.text(*spot, str(i), fontsize=FONT_SIZE, ha="center", va="center", color="white", fontweight="bold", zorder=5,
                      bbox={"boxstyle": "circle,pad=0.18", "fc": ACTION_COLOURS[kind], "ec": "none"})
     line = LINE_INCHES / height
     y = 1.0
@@ -206,7 +206,7 @@ def draw_storyboard(ax: Axes, trajectory: Trajectory, title: str = "", legend: b
         y -= line
     if legend:  # under the map and the words, whichever ends lower
         ax.legend(handles=legend_handles(), loc="upper center", bbox_to_anchor=(0.5, 1 - (content + 0.05) / height), ncol=4,
-                  fontsize=FONT_SIZE - 1, frameon=False, handlelength=1.6, columnspacing=1.0, borderaxespad=0)
+                  fontsize=FONT_SIZE, frameon=False, handlelength=1.6, columnspacing=1.0, borderaxespad=0)
     ax.set_title(title, fontsize=FONT_SIZE + 2, fontweight="bold", loc="left")
 
 
