@@ -95,6 +95,6 @@ def kitchen_figure(font_size: float = 10) -> Figure:
                Line2D([], [], marker="X", ls="", ms=8, color="#555555", label="its place on the table"),
                Line2D([], [], marker="o", ls="", ms=7, color=START_COLOUR, label="the robot's start")]
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.02), ncol=2, fontsize=font_size - 1, frameon=False)
-    ax.set_title("The kitchen from above (metres apart as the planner's costs assume)", fontsize=font_size + 1, loc="left")
+    ax.set_title("The kitchen from above, to scale", fontsize=font_size + 1, loc="left")
     fig.tight_layout()
     return fig

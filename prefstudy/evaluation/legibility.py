@@ -74,7 +74,7 @@ def legibility(fig: Figure) -> Legibility:
         fig.draw(renderer)
     finally:
         del renderer.draw_text
-    width = fig.get_tightbbox(renderer).width + 2 * PAD_INCHES
+    width = float(fig.get_tightbbox(renderer).width) + 2 * PAD_INCHES
     if not drawn:
         return Legibility(float("inf"), "", width)
     size, text = min(drawn, key=lambda item: item[0])
