@@ -239,7 +239,10 @@ def expected_cost_plans(book: PlanBook, counts: np.ndarray, pool: TrajectoryPool
                      "SymK expected cost": float(unique[u] @ book.costs[plan]) / unique[u].sum(),
                      "pool argmin expected cost": argmin_cost, "timed out": False})
         table[u, e] = plan
-    return table[inverse.reshape(-1)], pd.DataFrame(rows)
+    sampled = pd.DataFrame(rows)
+    if len(sampled):  # planner units are whole numbers (SymK's costs are integers): shown as counts, a timeout as <NA>
+        sampled = sampled.astype({c: "Int64" for c in ("SymK objective", "pool argmin objective")})
+    return table[inverse.reshape(-1)], sampled
 
 
 def regret(book: PlanBook, plans: np.ndarray, true: np.ndarray, episodes: int) -> tuple[np.ndarray, np.ndarray]:
