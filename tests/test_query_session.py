@@ -182,7 +182,18 @@ def test_a_participant_answers_ten_queries(voila):
 
         revealed = int(page.get_attribute("[data-preference]", "data-preference"))
         assert revealed == record["revealed_preference"] == session_guess(read_session(data / "sessions" / f"{session_id}.json"), costs, choice)
-        page.screenshot(path=str(FINAL_SCREENSHOT), full_page=True)  # the reveal
+        # the reveal, whole from its heading: the page scrolls inside Voilà's container (which full_page
+        # does not measure) and keeps the state screen's offset, so every container goes back to the top
+        # and the window grows to the content's height for the shot
+        tall = page.evaluate("""() => {
+          window.scrollTo(0, 0);
+          for (const e of document.querySelectorAll('*')) if (e.scrollTop) e.scrollTop = 0;
+          return Math.max(...[...document.querySelectorAll('*')].map(e => e.scrollHeight));
+        }""")
+        page.set_viewport_size({"width": 1366, "height": max(768, int(tall))})
+        page.wait_for_timeout(300)
+        page.screenshot(path=str(FINAL_SCREENSHOT), full_page=True)
+        page.set_viewport_size({"width": 1366, "height": 768})
         page.get_by_label("Yes", exact=True).check()
         page.get_by_role("button", name="Finish").click()
         wait_for_step(page, "finished")
