@@ -100,7 +100,7 @@ def test_the_scaling_study_is_rendered_from_its_committed_csv_where_data_are_abs
     assert kept == ["scaling_x/distribution_none"]  # no data here: its committed row is kept, and named
     assert list(table.config) == ["scaling_x"]  # a committed row of a config no longer in the study is dropped
     assert out.with_suffix(".png").is_file() and out.with_suffix(".pdf").is_file()
-    assert len(scaling_figure(committed).axes) == 1
+    assert [ax.get_title() for ax in scaling_figure(committed).axes if ax.axison] == ["Distribution† β_train=∅"]  # one panel (and the legend's cell)
 
 
 def test_the_committed_scaling_csv_is_written_back_byte_identical_without_data(isolated):
