@@ -73,7 +73,7 @@ def test_seed_cells_and_claims_across_seeds():
     cells = seed_cells(by_seed)
     assert cells.loc[("single_none", "none"), "range"] == pytest.approx(0.04)
     assert cells.loc[("distribution_none", "none"), "mean"] == pytest.approx(0.24)
-    assert seed_view(cells).loc["single_none", "β_eval = ∅"] == "0.220 (0.200–0.240)"
+    assert seed_view(cells).loc["Single Target† β_train=∅", "β_eval = ∅"] == "0.220 (0.200–0.240)"
     claim = Claim("RQ3", "t", Cell("distribution_none", "none"), ">", Cell("single_none", "none"))
     table = claims_across_seeds(by_seed, [claim])
     assert list(table.iloc[0][["seed 0", "seed 1", "seed 2"]]) == ["holds", "does not hold", "holds"]
@@ -100,7 +100,7 @@ def test_the_scaling_study_is_rendered_from_its_committed_csv_where_data_are_abs
     assert kept == ["scaling_x/distribution_none"]  # no data here: its committed row is kept, and named
     assert list(table.config) == ["scaling_x"]  # a committed row of a config no longer in the study is dropped
     assert out.with_suffix(".png").is_file() and out.with_suffix(".pdf").is_file()
-    assert len(scaling_figure(committed).axes) == 1
+    assert [ax.get_title() for ax in scaling_figure(committed).axes if ax.axison] == ["Distribution† β_train=∅"]  # one panel (and the legend's cell)
 
 
 def test_the_committed_scaling_csv_is_written_back_byte_identical_without_data(isolated):
