@@ -29,7 +29,7 @@ from ..core.artifacts import atomic_write_bytes
 class StoryboardCache:
     """Storyboard SVGs in a folder, shared by every process that draws the same pool: one file per
     (trajectory, title, longest plan beside it), named by a hash of those and of the drawing code
-    (this module, the storyboard module, matplotlib's version), and holding its own SHA-256, so
+    (:func:`drawing_sources`, matplotlib's version), and holding its own SHA-256, so
     that a torn or altered file is drawn again, never shown.
 
     Args:
@@ -60,10 +60,15 @@ class StoryboardCache:
         atomic_write_bytes(self.folder / f"{key}.svg", hashlib.sha256(svg).hexdigest().encode() + b"\n" + svg)
 
 
+def drawing_sources() -> list[Path]:
+    """The modules a storyboard's pixels come from: this one and the evaluation's drawing code."""
+    package = Path(__file__).resolve().parents[1]
+    return [Path(__file__).resolve(), package / "evaluation" / "storyboard.py", package / "evaluation" / "kitchen_map.py"]
+
+
 def _drawing_code_digest() -> str:
-    here = Path(__file__).resolve()
     digest = hashlib.sha256(importlib.metadata.version("matplotlib").encode())
-    for path in (here, here.parents[1] / "evaluation" / "storyboard.py"):
+    for path in drawing_sources():
         digest.update(path.read_bytes())
     return digest.hexdigest()
 

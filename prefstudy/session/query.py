@@ -61,12 +61,14 @@ def page_settings(config: str, session: str) -> dict:
 @functools.cache
 def page_version() -> str:
     """The package's version and a hash of the page's own code (this package's ``session``
-    modules and the storyboard drawing): what a participant saw, to the byte."""
+    modules and the storyboard drawing, :func:`~prefstudy.session.drawings.drawing_sources`):
+    what a participant saw, to the byte."""
     from .. import __version__
+    from .drawings import drawing_sources
 
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
-    for path in sorted([*here.glob("*.py"), here.parent / "evaluation" / "storyboard.py"]):
+    for path in sorted({*here.glob("*.py"), *drawing_sources()}):
         digest.update(path.name.encode() + b"\0" + path.read_bytes())
     return f"{__version__}+{digest.hexdigest()[:12]}"
 
