@@ -125,6 +125,16 @@ def _command(process) -> list[str]:
         return []
 
 
+def _is_browser(process) -> bool:
+    """Chromium (browser, renderers, helpers) or Playwright's driver."""
+    import psutil
+
+    try:
+        return any(word in process.name() for word in ("chrom", "node")) or "playwright" in " ".join(process.cmdline()[:2])
+    except psutil.Error:
+        return False
+
+
 class CpuAccount:
     """CPU seconds used during a round, by who used them: the page server (Voilà, its kernels, the
     model process) and the participants' browsers (Chromium and Playwright's driver, children of
@@ -142,16 +152,15 @@ class CpuAccount:
     def _sample(self) -> None:
         import psutil
 
-        me = psutil.Process()
-        groups = [("server", psutil.Process(pid)) for pid in self._roots] + [("browsers", me)]
-        for group, root in groups:
-            for p in [root, *root.children(recursive=True)] if root.pid != me.pid else root.children(recursive=True):
+        server = [p for pid in self._roots for root in [psutil.Process(pid)] for p in [root, *root.children(recursive=True)]]
+        browsers = [p for p in psutil.Process().children(recursive=True) if _is_browser(p)]  # not the busy loops
+        for group, processes in (("server", server), ("browsers", browsers)):
+            for p in processes:
                 try:
                     times = p.cpu_times()
                 except psutil.Error:
                     continue
-                if p.pid not in self._seen or self._seen[p.pid][0] == group:
-                    self._seen[p.pid] = (group, times.user + times.system)
+                self._seen[p.pid] = (group, times.user + times.system)
         totals: dict[str, float] = {}
         for group, seconds in self._seen.values():
             totals[group] = totals.get(group, 0.0) + seconds
