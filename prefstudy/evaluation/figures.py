@@ -20,7 +20,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from ..core.artifacts import atomic_write_bytes, record_figure
-from .table import beta_md, beta_order
+from .table import beta_md, beta_order, model_label
 
 PNG_DPI = 200
 # Text sizes at the printed size (a figure is printed at its figsize).
@@ -353,7 +353,7 @@ def regret_figure(rows: pd.DataFrame, predictors: list[str]) -> Figure:
         ax.grid(axis="x", alpha=0.3)
     axes[0].set_xlim(left=0)
     axes[1].set_xlim(0, 1)
-    axes[0].set_yticks(y, predictors)
+    axes[0].set_yticks(y, [model_label(p) for p in predictors])
     axes[0].invert_yaxis()
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="upper center", ncol=len(betas), bbox_to_anchor=(0.5, 1.0))

@@ -13,7 +13,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from .figures import panel_grid, styled
-from .table import PAPER_LEVELS, TABLE1_COLUMNS, beta_md, estimate_html, learned_models, number
+from .table import PAPER_LEVELS, TABLE1_COLUMNS, beta_md, estimate_html, learned_models, model_label, number
 
 PAPER_TABLE1 = Path(__file__).resolve().parents[1] / "data" / "reference" / "paper_table1.csv"
 PAPER_MODELS = tuple(learned_models(TABLE1_COLUMNS))  # the paper's 11, at its levels
@@ -73,7 +73,7 @@ def versus_html(versus: pd.DataFrame, reading: str, metrics: tuple[str, ...] = (
             cells.append(f"<td style='text-align:center'>{estimate_html(c.ours, c.low, c.high)}<br>"
                          f"<small style='white-space:nowrap'>paper {c.paper:.2f}</small><br>"
                          f"<small style='white-space:nowrap'>Δ {c.delta:+.2f}</small></td>")
-        rows.append(f"<tr><th style='text-align:left'>{model}</th>{''.join(cells)}</tr>")
+        rows.append(f"<tr><th style='text-align:left'>{model_label(model)}</th>{''.join(cells)}</tr>")
     caption = reading if metrics == ("TPR", "AOR") else f"{reading}, {' and '.join(metrics)}"
     return (f"<table><caption>Ours against the paper: {caption}</caption><thead>{head}</thead>"
             f"<tbody>{''.join(rows)}</tbody></table>")

@@ -249,7 +249,7 @@ def robustness_table(matched: pd.DataFrame, other: pd.DataFrame, models: list[st
         out.append(row)
     frame = pd.DataFrame(out).set_index(["model", "β"]).astype(float)
     frame.columns = pd.MultiIndex.from_tuples([tuple(c[:-1].split(" (")[::-1]) for c in frame.columns], names=["choice model", ""])
-    return frame
+    return model_rows(frame)
 
 
 def best_paper_model(config: StudyConfig) -> str | None:

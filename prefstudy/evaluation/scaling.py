@@ -222,4 +222,4 @@ def scaling_summary(table: pd.DataFrame, metric: str = "test TPR none") -> pd.Da
     wide.columns = [f"{n:,}" for n in wide.columns]
     wide["paper"] = [paper.get(model, np.nan) for model in wide.index.get_level_values("model")]
     wide.columns.name = "training sequences"
-    return wide.rename_axis(index={"learning_rate": "lr"})
+    return wide.rename(index=model_label, level="model").rename_axis(index={"learning_rate": "lr"})
