@@ -83,6 +83,20 @@ def smoke_chain(tmp_path_factory):
 
 
 @pytest.fixture
+def smoke_model(smoke_chain, monkeypatch):
+    """(config, preference space, pool, models folder) of the smoke chain, whose models folder has
+    the compositional model at β = 1; ``PREFSTUDY_DATA`` points at its data."""
+    from prefstudy.core.artifacts import stage_dir
+    from prefstudy.planning.pool import load_pool
+    from prefstudy.planning.preferences import preference_space
+
+    monkeypatch.setenv("PREFSTUDY_DATA", str(smoke_chain[0] / "data"))
+    config = load_config(ROOT / "configs/smoke.yaml")
+    pool = load_pool(stage_dir(config.name, "02_trajectory_pool") / "trajectory_pool.json")
+    return config, preference_space(config), pool, stage_dir(config.name, "05_train_model")
+
+
+@pytest.fixture
 def chain(smoke_chain, tmp_path, monkeypatch):
     """A private copy of the smoke chain's data, figures and executed notebooks."""
     source, _ = smoke_chain

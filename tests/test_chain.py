@@ -129,24 +129,15 @@ def test_stage_refuses_to_start_without_upstream(isolated):
         Stage.open(config, "02_trajectory_pool")
 
 
-def test_the_experimenter_model_predicts_in_its_own_process_as_in_this_one(smoke_chain, monkeypatch):
+def test_the_experimenter_model_predicts_in_its_own_process_as_in_this_one(smoke_model):
     """The query page's learned model, served by a child process, gives the marginals and MAP the
     same model gives when loaded here."""
     import numpy as np
     import torch
 
-    from prefstudy.core.artifacts import stage_dir
-    from prefstudy.core.config import load_config
-    from prefstudy.planning.pool import load_pool
-    from prefstudy.planning.preferences import preference_space
     from prefstudy.session.query import _load_model, model_predictor
 
-    tmp, _ = smoke_chain
-    monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))
-    config = load_config(ROOT / "configs/smoke.yaml")
-    space = preference_space(config)
-    pool = load_pool(stage_dir(config.name, "02_trajectory_pool") / "trajectory_pool.json")
-    models = stage_dir(config.name, "05_train_model")
+    config, space, pool, models = smoke_model
     served = model_predictor(config, space, pool, models, "compositional_single_1")
     queries, choices = np.array([[[0, 1], [2, 3], [1, 4]]]), np.array([[0, 2, 1]])
     name, marginals, preference = served(queries, choices)

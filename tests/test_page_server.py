@@ -63,24 +63,15 @@ def test_one_model_process_serves_every_kernel_and_loads_each_model_once(tmp_pat
         SharedModel(address, key, counted_adder, 1.0)(queries, choices)
 
 
-def test_a_kernel_under_the_page_server_uses_its_model_process_and_keeps_answers_when_it_dies(smoke_chain, tmp_path, monkeypatch):
+def test_a_kernel_under_the_page_server_uses_its_model_process_and_keeps_answers_when_it_dies(smoke_model, tmp_path, monkeypatch):
     """model_predictor gives a kernel the server's model when the page server set its address,
     with the predictions of the kernel's own child process; when the server is gone, the
     participant's answer is still saved, without the model's guess, and the experimenter is told."""
-    from prefstudy.core.artifacts import stage_dir
-    from prefstudy.core.config import load_config
-    from prefstudy.planning.pool import load_pool
-    from prefstudy.planning.preferences import preference_space
     from prefstudy.session.material import page_material
     from prefstudy.session.model_server import ADDRESS_ENV, KEY_ENV, SharedModel, new_key
     from prefstudy.session.query import ModelProcess, model_predictor, open_session
 
-    tmp, _ = smoke_chain
-    monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))
-    config = load_config(ROOT / "configs/smoke.yaml")
-    space = preference_space(config)
-    pool = load_pool(stage_dir(config.name, "02_trajectory_pool") / "trajectory_pool.json")
-    models = stage_dir(config.name, "05_train_model")
+    config, space, pool, models = smoke_model
     key = new_key()
     server, address = _model_server(tmp_path, key)
     monkeypatch.setenv(ADDRESS_ENV, address)
