@@ -135,7 +135,7 @@ def test_the_experimenter_model_predicts_in_its_own_process_as_in_this_one(smoke
     import numpy as np
     import torch
 
-    from prefstudy.session.query import _load_model, model_predictor
+    from prefstudy.session.model_process import _load_model, model_predictor
 
     config, space, pool, models = smoke_model
     served = model_predictor(config, space, pool, models, "compositional_single_1")

@@ -68,8 +68,9 @@ def test_a_kernel_under_the_page_server_uses_its_model_process_and_keeps_answers
     with the predictions of the kernel's own child process; when the server is gone, the
     participant's answer is still saved, without the model's guess, and the experimenter is told."""
     from prefstudy.session.material import page_material
+    from prefstudy.session.model_process import ModelProcess, model_predictor
     from prefstudy.session.model_server import ADDRESS_ENV, KEY_ENV, SharedModel, new_key
-    from prefstudy.session.query import ModelProcess, model_predictor, open_session
+    from prefstudy.session.query import open_session
 
     config, space, pool, models = smoke_model
     key = new_key()

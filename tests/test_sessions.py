@@ -298,7 +298,7 @@ def test_the_model_shown_to_the_experimenter_runs_in_a_child_process(tmp_path):
     import operator
 
     from prefstudy.core.errors import ArtifactError
-    from prefstudy.session.query import ModelProcess, model_predictor
+    from prefstudy.session.model_process import ModelProcess, model_predictor
 
     adder = ModelProcess(functools.partial, np.add)  # load: partial(np.add); predict(q, c) = q + c
     assert adder(np.ones((1, 2, 2)), np.full((1, 2, 2), 2)).tolist() == [[[3, 3], [3, 3]]]

@@ -27,9 +27,10 @@ from ..evaluation.active import LEARNED_MODEL, QueryPool, test_query_pool
 from ..planning.pool import TrajectoryPool, load_pool
 from ..planning.preferences import PreferenceSpace, preference_space
 from .drawings import Drawings, StoryboardCache
+from .model_process import ModelProcess, model_predictor
 from .model_server import SharedModel
 from .page import EXAMPLE_TITLES, consent_html, example_pair
-from .query import ModelProcess, learned_selection, model_predictor
+from .query import learned_selection
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,10 @@
 """One process that serves the experimenter's model to every kernel of a page server.
 
-Without it each of Voilà's kernels starts its own :class:`~prefstudy.session.query.ModelProcess`:
+Without it each of Voilà's kernels starts its own :class:`~prefstudy.session.model_process.ModelProcess`:
 torch's import and the model's load, about 3 s of CPU and 300 MB per participant, which is
 what twenty participants arriving within a minute cannot afford on two cores. ``sessions
 serve`` starts :func:`serve_models` beside Voilà and hands its kernels the address and key
-(:data:`ADDRESS_ENV`, :data:`KEY_ENV`); :func:`~prefstudy.session.query.model_predictor` then
+(:data:`ADDRESS_ENV`, :data:`KEY_ENV`); :func:`~prefstudy.session.model_process.model_predictor` then
 gives a kernel a :class:`SharedModel`, and a kernel without them (a notebook run, a plain Voilà)
 its own process, as before.
 
@@ -108,7 +108,7 @@ def _serve_kernel(connection, models: _Models) -> None:
 
 
 class SharedModel:
-    """A kernel's end of :func:`serve_models`, called as a :class:`~prefstudy.session.query.ModelProcess` is:
+    """A kernel's end of :func:`serve_models`, called as a :class:`~prefstudy.session.model_process.ModelProcess` is:
     ``predict(queries, choices)``. It connects and names its model on a thread (the first call
     waits for that), and raises :class:`ArtifactError` when the server cannot be reached.
 
