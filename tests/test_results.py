@@ -60,3 +60,15 @@ def test_beta_labels_are_ordered_spelled_and_coloured_from_the_levels_given():
     assert list(beta_colours(["2", "none", "20"])) == ["none", "20", "2"]
     noisy = [c for c in table1_columns(["none", "20", "2"]) if c[0].startswith("Noisy")]
     assert noisy == [("Noisy Distribution‡", "20", "noisy_distribution_20"), ("Noisy Distribution‡", "2", "noisy_distribution_2")]
+
+
+def test_model_rows_write_table_one_labels_on_the_model_level_only():
+    """A table's models get Table I's labels; a query count or a β beside them stays as it is."""
+    import pandas as pd
+
+    from prefstudy.evaluation.table import model_rows
+
+    table = pd.DataFrame({"TPR": [0.5, 0.7]},
+                         index=pd.MultiIndex.from_tuples([("single_none", 1), ("PR", 2)], names=["model", "queries"]))
+    assert list(model_rows(table).index) == [("Single Target† β_train=∅", 1), ("PR", 2)]
+    assert list(model_rows(pd.DataFrame({"TPR": [0.1]}, index=["distribution_10"])).index) == ["Distribution† β_train=10"]

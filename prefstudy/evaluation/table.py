@@ -146,7 +146,10 @@ def model_label(model: str) -> str:
 
 
 def model_rows(table: pd.DataFrame) -> pd.DataFrame:
-    """A table indexed (also) by model names, its models written by :func:`model_label`."""
+    """A table indexed by model names (or with a ``model`` level), its models written by
+    :func:`model_label`; other levels (a β, a query count) are left as they are."""
+    if isinstance(table.index, pd.MultiIndex):
+        return table.rename(index=model_label, level="model")
     return table.rename(index=model_label)
 
 
