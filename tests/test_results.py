@@ -72,3 +72,15 @@ def test_model_rows_write_table_one_labels_on_the_model_level_only():
                          index=pd.MultiIndex.from_tuples([("single_none", 1), ("PR", 2)], names=["model", "queries"]))
     assert list(model_rows(table).index) == [("Single Target† β_train=∅", 1), ("PR", 2)]
     assert list(model_rows(pd.DataFrame({"TPR": [0.1]}, index=["distribution_10"])).index) == ["Distribution† β_train=10"]
+
+
+def test_the_learned_table_names_models_by_their_labels_per_strategy_and_queries():
+    """Notebook 07's learned table: one row per (labelled model, strategy, queries), a column per users' β."""
+    import pandas as pd
+
+    from prefstudy.evaluation.active_report import learned_table
+
+    rows = pd.DataFrame({"model": ["single_none"] * 2, "strategy": ["random"] * 2, "queries": [1, 1], "beta": ["none", "10"],
+                         "TPR": [0.25, 0.5]})
+    table = learned_table(rows)
+    assert list(table.index) == [("Single Target† β_train=∅", "random", 1)] and table.shape == (1, 2)

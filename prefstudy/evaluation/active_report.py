@@ -176,3 +176,12 @@ def learned_posterior_findings(curves: pd.DataFrame, matched: pd.DataFrame, robu
     if robust is not None and not robust.empty:
         lines += _robust_lines(tpr, robust, robust_matched, last)
     return "\n".join(lines)
+
+
+def learned_table(learned: pd.DataFrame) -> pd.DataFrame:
+    """Notebook 07's learned-posterior table: TPR per (model by its Table I label, strategy,
+    queries asked) and users' β, from :func:`~prefstudy.evaluation.active.learned_curves`' rows."""
+    from .table import beta_columns, model_label
+
+    labelled = learned.assign(model=learned.model.map(model_label))
+    return beta_columns(labelled.pivot_table(index=["model", "strategy", "queries"], columns="beta", values="TPR"), "users' β")
