@@ -98,10 +98,12 @@ lint: $(STAMP)
 unit: $(STAMP)
 	MPLBACKEND=agg $(PY) -m pytest tests -q
 
-# nbval re-executes the committed notebooks: their figures go to runs/, never over the committed ones.
+# nbval re-executes the committed notebooks on a data folder of its own and draws into runs/: never
+# over the user's reproduced data/ or the committed figures (make reproduce stays fresh after it).
+NBVAL_DATA := $(CURDIR)/runs/nbval-data
 nbval: $(STAMP)
-	@test -d data/planner_cache || { mkdir -p data && cp -r tests/fixtures/planner_cache data/planner_cache; }  # SymK's results for these problems (verified when read)
-	PREFSTUDY_FIGURES=$(CURDIR)/runs/nbval-figures MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-cell-timeout=1800 \
+	@test -d $(NBVAL_DATA)/planner_cache || { mkdir -p $(NBVAL_DATA) && cp -r tests/fixtures/planner_cache $(NBVAL_DATA)/planner_cache; }  # SymK's results for these problems (verified when read)
+	PREFSTUDY_DATA=$(NBVAL_DATA) PREFSTUDY_FIGURES=$(CURDIR)/runs/nbval-figures MPLBACKEND=agg $(PY) -m pytest -q -p no:cacheprovider --nbval-lax --nbval-cell-timeout=1800 \
 		--nbval-sanitize-with tests/nbval_sanitize.cfg notebooks
 
 # The browser tests drive Debian's Chromium with Playwright (no browser download): install it when missing.

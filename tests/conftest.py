@@ -65,7 +65,7 @@ def run_chain(tmp, *extra, config="configs/smoke.yaml", cwd=None, command="run",
 # SymK's results for the smoke and default runs' problems, as the planner cache holds them (each
 # entry signed with its problem's and the planner's hash, verified when read; a miss is planned as
 # usual): stage 02's cold planning is tested in tests/test_planning.py, not again in every chain run
-# (make nbval seeds data/planner_cache with it too). tests/test_chain.py fails when the smoke chain
+# (make nbval seeds runs/nbval-data/planner_cache with it too). tests/test_chain.py fails when the smoke chain
 # plans anything the fixture lacks; refresh with
 #   cp <a run's data>/planner_cache/* tests/fixtures/planner_cache/
 PLANNER_CACHE = ROOT / "tests/fixtures/planner_cache"

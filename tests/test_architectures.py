@@ -17,6 +17,7 @@ from prefstudy.learning.model import (
 )
 from prefstudy.learning.train import GridPoint, build_model, train_one
 from prefstudy.planning.preferences import cost_matrix, preference_space, value_index_table
+from tests.optimizer_steps import optimizer_steps
 
 
 def true_feature_setup(beta, tau=0.1, seed=0):
@@ -97,9 +98,13 @@ def test_new_architectures_fit_and_resume(tmp_path, architecture):
     pool = pool_tensors(tiny_pool(), with_state=False)
     data, _ = tiny_examples()
     config = tiny_config(max_epochs=3.0)
-    a = train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "a.pt", seed=1, architecture=architecture)
-    b = train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "a.pt", seed=1, architecture=architecture)
+    with optimizer_steps() as first:
+        a = train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "a.pt", seed=1, architecture=architecture)
+    with optimizer_steps() as again:
+        b = train_one(config, GridPoint(16, 0.01), pool, data, data, HEADS, tmp_path / "a.pt", seed=1, architecture=architecture)
     assert a.history == b.history and np.isfinite(a.best_val_loss)
+    # the second call resumed the finished run from its checkpoint: it took no step (a retrain takes as many)
+    assert len(first) == a.history[-1]["step"] and again == []
 
 
 def test_selection_by_tpr_keeps_the_best_tpr_state_and_its_loss_weights(tmp_path):

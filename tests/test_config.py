@@ -121,3 +121,16 @@ def test_a_training_seed_retrains_on_the_same_data(write_config):
     seeded = load_config(write_config("seed: 3\ntraining:\n  seed: 1\n", "seeded"))
     assert plain.training_seed == 3 and seeded.training_seed == 1
     assert all(plain.section(s) == seeded.section(s) for s in ("seed", "episodes", "users", "dataset"))
+
+
+def test_every_key_of_every_section_has_its_prose():
+    """Each config key is described in its section's docstring, as ``key``: the config is its
+    own documentation."""
+    import dataclasses as dc
+
+    from prefstudy.core import config as c
+
+    missing = [f"{cls.__name__}.{f.name}" for cls in (c.EpisodesConfig, c.SubPreferenceConfig, c.PlannerConfig, c.UsersConfig,
+                                                     c.DatasetConfig, c.TrainingConfig, c.ActiveConfig, c.ClosedLoopConfig)
+               for f in dc.fields(cls) if f"``{f.name}``" not in " ".join((cls.__doc__ or "").split())]
+    assert missing == []

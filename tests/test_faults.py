@@ -22,7 +22,8 @@ from prefstudy.chain.stages import is_fresh
 from prefstudy.core.artifacts import read_manifest
 from prefstudy.core.config import load_config
 from prefstudy.planning.planner import SymKPlanner, _payload_hash, cache_path, solve_all
-from tests.conftest import ROOT, run_chain
+from tests.conftest import ROOT, chain_command, run_chain
+from tests.optimizer_steps import first_steps_env, first_steps_in
 
 SMOKE = ROOT / "configs/smoke.yaml"
 
@@ -329,6 +330,109 @@ def test_a_cache_entry_that_fails_the_plan_check_is_discarded_and_planned_again(
     assert "discarded, planning it again" in said[0]
 
 
+def test_a_cache_entry_cut_to_its_first_plan_and_re_signed_is_planned_again(tiny_config, tmp_path, monkeypatch):
+    """An entry cut to its first plan and re-signed passes every check an entry can carry (a top-k
+    planner may find fewer plans), so an entry of fewer than k plans is planned again: the pool
+    keeps every plan (committed code: trusted, and 02's pool lost the plan, even under --force)."""
+    tasks = _tiny_tasks(tiny_config)
+    k, timeout = tiny_config.planner.top_k, tiny_config.planner.timeout_s
+    cache = tmp_path / "cache"
+    want = solve_all(tasks, CountingSymK(), k, timeout, 2, cache)
+    path = cache_path(cache, tasks[0], k, SymKPlanner())
+    entry = path.read_bytes()
+    data = json.loads(entry)
+    assert k >= 2 and len(data["plans"]) == k
+    data["plans"], data["costs"] = data["plans"][:1], data["costs"][:1]
+    _resign(path, data)
+    again = CountingSymK()
+    assert solve_all(tasks, again, k, timeout, 2, cache) == want and again.solved == [tasks[0].label]
+    assert path.read_bytes() == entry  # rewritten whole
+
+
+def test_a_forced_stage_02_reads_no_planner_cache_entry(tiny_config, tmp_path, monkeypatch):
+    """In a notebook of ``run --force`` (the runner sets PREFSTUDY_FORCE=1 for its children),
+    plan_pool plans every problem and checks every plan again, and rewrites the cache: a forced
+    stage recomputes (committed code: --force read the whole cache)."""
+    from prefstudy.planning import planner as planner_module
+    from prefstudy.planning.pool import plan_pool, save_pool
+
+    tasks = _tiny_tasks(tiny_config)
+    cache = tmp_path / "cache"
+    save_pool(tmp_path / "want.json", plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False))
+    counting = CountingSymK()
+    monkeypatch.setitem(planner_module.PLANNERS, "symk", lambda: counting)
+    plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False)
+    assert counting.solved == []  # not forced: read from the cache
+    monkeypatch.setenv("PREFSTUDY_FORCE", "1")  # prefstudy.core.artifacts.FORCE_ENV, as the runner's Child sets it
+    save_pool(tmp_path / "got.json", plan_pool(tasks, tiny_config, cache_dir=cache, show_progress=False))
+    assert sorted(counting.solved) == sorted(t.label for t in tasks)
+    assert (tmp_path / "got.json").read_bytes() == (tmp_path / "want.json").read_bytes()
+
+
+def test_a_cache_entry_whose_costs_are_out_of_order_is_planned_again(tiny_config, tmp_path):
+    """Plans and their costs swapped together and re-signed: whole, unrepeated, and of k plans, but
+    not in the order a top-k planner gives them; planned again, and the result in cost order
+    (fails when the "costs out of order" check is removed: the swapped entry is then trusted)."""
+    tasks = _tiny_tasks(tiny_config)
+    k, timeout = tiny_config.planner.top_k, tiny_config.planner.timeout_s
+    cache = tmp_path / "cache"
+    want = solve_all(tasks, CountingSymK(), k, timeout, 2, cache)
+    index = next(i for i, r in enumerate(want) if len(r.costs) >= 2 and r.costs[0] < r.costs[1])
+    path = cache_path(cache, tasks[index], k, SymKPlanner())
+    entry = path.read_bytes()
+    data = json.loads(entry)
+    data["plans"][:2], data["costs"][:2] = data["plans"][1::-1], data["costs"][1::-1]
+    _resign(path, data)
+    again = CountingSymK()
+    assert solve_all(tasks, again, k, timeout, 2, cache) == want and again.solved == [tasks[index].label]
+    assert path.read_bytes() == entry
+
+
+def test_the_runner_repeats_a_discarded_cache_entrys_line(chain):
+    """A smoke cache entry that fails the plan check, read when stage 02 reruns: the runner's own
+    output carries the notebook's line naming the entry (committed code: only the executed
+    notebook had it)."""
+    config = load_config(SMOKE)
+    tasks = _tiny_tasks(config)
+    cache = chain / "data/planner_cache"
+    for task in tasks:  # the first entry with a pick that a cut walk makes impossible
+        path = cache_path(cache, task, config.planner.top_k, SymKPlanner())
+        data = json.loads(path.read_text())
+        pick = next((i for i, (name, _) in enumerate(data["plans"][0]) if name == "pick" and i >= 2), None)
+        if pick is not None:
+            break
+    data["plans"][0] = data["plans"][0][: pick - 2] + data["plans"][0][pick:]
+    _resign(path, data)
+    pool_file = stage(chain, "02_trajectory_pool/trajectory_pool.json")
+    want = pool_file.read_bytes()
+    pool_file.unlink()
+    result = run_chain(chain, "--to", "02")
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert re.search(rf"^\[02\] trajectory_pool: {re.escape(str(path))}: its cached plans fail the plan check \(.*discarded, "
+                     "planning it again", result.stdout, re.MULTILINE), result.stdout
+    assert pool_file.read_bytes() == want  # the entry planned again, as the planner gives it
+
+
+def test_the_runner_says_a_checkpoint_of_other_code_is_retrained(tmp_path, capsys):
+    """train_one's own line for a checkpoint of another run (other code, data or settings), in a
+    notebook's outputs, gives the runner's "checkpoint from other code: retraining" (committed
+    code: the checkpoint was dropped without a line on the runner's output)."""
+    import nbformat
+    import torch
+
+    from prefstudy.chain.children import resumed_note
+    from prefstudy.learning.train import _resume
+
+    checkpoint = tmp_path / "checkpoint_0.pt"
+    torch.save({"key": "another run's"}, checkpoint)
+    _resume(None, checkpoint, "this run's")  # returns before it touches the run
+    printed = capsys.readouterr().out
+    cell = nbformat.v4.new_code_cell("train()", outputs=[nbformat.v4.new_output("stream", name="stdout", text=printed)])
+    executed = tmp_path / "05.ipynb"
+    nbformat.write(nbformat.v4.new_notebook(cells=[cell]), executed)
+    assert resumed_note(executed) == " (checkpoint from other code: retraining)"
+
+
 def test_planner_temp_folders_of_dead_processes_are_removed_on_the_next_run(tiny_config, tmp_path, monkeypatch):
     import tempfile
 
@@ -356,7 +460,9 @@ def interruptible() -> None:
 
 def test_ctrl_c_stops_the_run_and_a_rerun_resumes_to_the_same_bytes(chain):
     """Ctrl-C once a model has a checkpoint: exit 130, one line, nothing left running; the rerun
-    resumes from the checkpoint's step (it says so) to the bytes of an uninterrupted run."""
+    resumes from the checkpoint's step (it says so, and its first optimiser step is that step + 1:
+    a "lying" resume that prints the line and restores nothing fails here) to the bytes of an
+    uninterrupted run."""
     import os
     import shutil
 
@@ -380,11 +486,16 @@ def test_ctrl_c_stops_the_run_and_a_rerun_resumes_to_the_same_bytes(chain):
     assert list(model.glob("checkpoint_*.pt")) and not (model / "manifest.json").exists(), "not interrupted mid-training"
     time.sleep(0.5)
     assert not [p for p in family if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
-    resumed = run_chain(chain, "--from", "05")
+    args, env = chain_command(chain, "--from", "05")
+    resumed = subprocess.run(args, cwd=ROOT, env=first_steps_env(env, chain / "first-steps"), capture_output=True, text=True,
+                             timeout=1500)
     assert resumed.returncode == 0, resumed.stderr[-2000:]
-    # from the checkpoint, not from scratch (which gives the same bytes: training is deterministic)
-    assert re.search(r"\] train_model distribution_none: done in [\d.]+ s \(resumed from step [1-9]\d*\)", resumed.stdout), \
-        resumed.stdout
+    said = re.search(r"\] train_model distribution_none: done in [\d.]+ s \(resumed from step ([1-9]\d*)\)", resumed.stdout)
+    assert said, resumed.stdout
+    # from the checkpoint, not from scratch (which gives the same bytes: training is deterministic, so
+    # a resume that only says so would pass on the bytes): the one process that trained took its first
+    # optimiser step at the checkpoint's step + 1, its optimiser's state restored
+    assert first_steps_in(chain / "first-steps") == [int(said.group(1)) + 1]
     assert (model / "evaluation.csv").read_bytes() == want
 
 
@@ -582,7 +693,7 @@ def test_no_writer_outlives_a_killed_runner(chain):
     run.wait()
     _, alive = psutil.wait_procs(family, timeout=10)
     assert not [p for p in alive if p.status() != psutil.STATUS_ZOMBIE], [" ".join(p.cmdline())[:120] for p in alive]
-    second = run_chain(chain, "--from", "05")  # admitted (the lock died with the runner), and resumes
+    second = run_chain(chain, "--from", "05")  # admitted: the lock died with the runner
     assert second.returncode == 0, second.stderr[-2000:]
     assert is_fresh(load_config(SMOKE), "05_train_model", "distribution_none")
 

@@ -87,7 +87,10 @@ def test_unreachable_goal_is_reported():
 
 
 def test_episodes_are_seeded_and_distinct():
-    assert generate_episodes(5, 3) == generate_episodes(5, 3)
+    # recorded: the same seed gives these episodes in any process, another seed others
+    assert [e.initially_open for e in generate_episodes(3, 3)] == [
+        (), ("fridge_push_point", "cab_push_point_4", "cab_push_point_5"), ("fridge_push_point", "cab_push_point_5", "cab_push_point_7")]
+    assert generate_episodes(5, 4) != generate_episodes(5, 3)
     episodes = generate_episodes(6, 0)
     assert episodes[0].initially_open == ()
     assert len({e.initially_open for e in episodes}) == 6

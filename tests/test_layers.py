@@ -34,12 +34,25 @@ def imported_subpackages(source: str, module: tuple[str, ...]) -> list[tuple[str
                 parts = parts[1:]
             names = [parts[0]] if parts else [a.name for a in node.names if a.name != "__version__"]
             found += [(name, node.lineno) for name in names]
+        elif isinstance(node, ast.Call) and _callee(node) in ("import_module", "__import__") and node.args \
+                and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
+            name = node.args[0].value  # a module imported by name at run time: 'prefstudy.x.y' or '..x.y'
+            level = len(name) - len(name.lstrip("."))
+            parts = name.lstrip(".").split(".")
+            if level:
+                found.append(((list(module[:-1])[: len(module) - level] + parts)[0], node.lineno))
+            elif parts[0] == "prefstudy":
+                found.append((parts[1] if len(parts) > 1 else "<the package>", node.lineno))
         elif isinstance(node, ast.Import):
             for alias in node.names:
                 parts = alias.name.split(".")
                 if parts[0] == "prefstudy":
                     found.append((parts[1] if len(parts) > 1 else "<the package>", node.lineno))
     return found
+
+
+def _callee(call: ast.Call) -> str:
+    return call.func.attr if isinstance(call.func, ast.Attribute) else call.func.id if isinstance(call.func, ast.Name) else ""
 
 
 def violations() -> list[str]:
@@ -75,6 +88,9 @@ def test_the_roof_is_imported_only_by_the_entry_point():
     ("import prefstudy.chain.runner\n", "chain"),
     ("from prefstudy.evaluation.table import number\n", "evaluation"),
     ("import os, prefstudy.session as s\n", "session"),
+    ("import importlib\nrunner = importlib.import_module('prefstudy.chain.runner')\n", "chain"),  # by name, at run time
+    ("from importlib import import_module\nm = import_module('..session.query', __package__)\n", "session"),
+    ("m = __import__('prefstudy.evaluation.table')\n", "evaluation"),
 ])
 def test_each_way_up_is_seen(source, target):
     assert [t for t, _ in imported_subpackages(source, ("learning", "train"))] == [target]

@@ -202,6 +202,40 @@ def test_the_guess_revealed_is_the_guess_scored_whatever_the_other_sessions(tmp_
         assert [session_guess(s, costs, choice) for s in load_sessions(folder).incomplete if s.session_id == tied.session_id] == [page]
 
 
+def test_the_pages_reveal_on_an_exactly_tied_posterior_is_the_guess_stage_06_scores(tmp_path):
+    """The page itself (QuerySession, as notebook 09 drives it) on a posterior with nine exactly
+    tied preferences: what it reveals and saves is what stage 06's ``session_guess`` scores from
+    the saved file, and the tie is not settled by the first index (which a plain argmax would
+    give), for several sessions."""
+    from prefstudy.core.config import StudyConfig
+    from prefstudy.data.users import ChoiceModel
+    from prefstudy.evaluation.active import QueryPool
+    from prefstudy.session.query import QuerySession
+    from prefstudy.session.study import session_guess
+
+    costs = np.zeros((6, 27))
+    costs[1, :9] = 1.0  # pair (0, 1): preferences 0-8 prefer trajectory 0, the others are indifferent
+    candidates = QueryPool(np.array([[0, 1], [2, 3]]), np.zeros(2, dtype=np.int64), costs)
+    choice = ChoiceModel(0.1, 1.0)
+    revealed = []
+    seeds = iter(range(1000))
+    for _ in range(6):
+        page = None
+        while page is None or page.current_pair() != (0, 1):  # the random strategy may pick the other pair first: another session
+            page = QuerySession(StudyConfig(name="tied"), candidates, choice, None, "random", 0, 1, tmp_path,
+                                np.random.default_rng(next(seeds)))
+        page.consent()
+        page.mark_shown()
+        assert page.answer(1, "A")
+        page.state(0)
+        shown = page.reveal()
+        saved = read_session(session_path(tmp_path, page.session.session_id))
+        assert saved.revealed_preference == shown == session_guess(saved, costs, choice)
+        assert shown in range(9)
+        revealed.append(shown)
+    assert any(r != 0 for r in revealed)  # ties are drawn, not the first of them
+
+
 def test_sides_are_counterbalanced_recorded_and_answers_kept_in_trajectory_terms(tmp_path):
     from prefstudy.core.config import StudyConfig
     from prefstudy.data.users import ChoiceModel
@@ -298,7 +332,7 @@ def test_the_model_shown_to_the_experimenter_runs_in_a_child_process(tmp_path):
     import operator
 
     from prefstudy.core.errors import ArtifactError
-    from prefstudy.session.model_process import ModelProcess, model_predictor
+    from prefstudy.session.model_process import ModelProcess, ModelUnavailable, model_predictor
 
     adder = ModelProcess(functools.partial, np.add)  # load: partial(np.add); predict(q, c) = q + c
     assert adder(np.ones((1, 2, 2)), np.full((1, 2, 2), 2)).tolist() == [[[3, 3], [3, 3]]]
@@ -307,10 +341,10 @@ def test_the_model_shown_to_the_experimenter_runs_in_a_child_process(tmp_path):
     assert adder._process.returncode == 0
     with pytest.raises(ArtifactError, match="model process ended"):
         adder(np.zeros(1), np.zeros(1))
-    with pytest.raises(ZeroDivisionError):
+    with pytest.raises(ModelUnavailable, match=r"did not load \(ZeroDivisionError: division by zero\)"):
         ModelProcess(operator.truediv, 1, 0)(np.zeros(1), np.zeros(1))  # the load fails
     reshaper = ModelProcess(functools.partial, np.reshape)
-    with pytest.raises(ValueError, match="reshape"):
+    with pytest.raises(ModelUnavailable, match=r"prediction failed \(ValueError: .*reshape"):
         reshaper(np.zeros(3), (2, 2))  # the prediction fails; the child lives on
     assert reshaper(np.zeros(4), (2, 2)).shape == (2, 2)
     assert model_predictor(None, None, None, tmp_path, "compositional_distribution_10") is None  # not trained: none shown
@@ -523,6 +557,34 @@ def test_stage_06_scores_the_snapshot_it_read_and_a_session_saved_meanwhile_make
     assert counts["refused"] == 0 and 1 <= counts["scored"] < on_disk == 1 + len(written)
     assert "sessions changed while it ran" in result.stdout and f"sessions: {counts['scored']} scored" in result.stdout
     assert not is_fresh(config, "06_results_table")  # the next run scores the sessions saved meanwhile
+
+
+def test_stage_06_records_the_sessions_it_read_not_the_folder_at_its_finish(chain):
+    """A session saved between 06's read of the sessions folder and its finish makes 06 stale:
+    its manifest records the files it read. Had the finish hashed the folder as it is then, the
+    session saved meanwhile would pass for read, and 06 would stay fresh without scoring it."""
+    from prefstudy.chain.stages import Stage, is_fresh
+    from prefstudy.core.artifacts import read_manifest
+    from prefstudy.core.config import load_config
+    from prefstudy.session.study import load_sessions
+    from tests.conftest import ROOT
+
+    config = load_config(ROOT / "configs/smoke.yaml")
+    data = chain / "data/smoke"
+    recorded = read_manifest("smoke", "06_results_table")
+    scripted_session(data, config, 7, 0)
+
+    def finish_06(save_meanwhile: bool) -> None:
+        stage = Stage.open(config, "06_results_table", parameters=recorded["inputs"]["parameters"])
+        read = load_sessions(data / "sessions")
+        if save_meanwhile:
+            scripted_session(data, config, 3, 11)
+        stage.finish(list(recorded["files"]), recorded["summary"], external={"sessions": read.snapshot})
+
+    finish_06(save_meanwhile=False)
+    assert is_fresh(config, "06_results_table")  # finished on what it read, nothing since: fresh
+    finish_06(save_meanwhile=True)
+    assert not is_fresh(config, "06_results_table")
 
 
 def test_the_page_material_is_read_once_per_kernel_with_the_example_drawn_ahead(smoke_chain, monkeypatch):

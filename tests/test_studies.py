@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -66,7 +69,15 @@ def test_a_table1_csv_without_a_column_is_one_line_naming_it(tmp_path):
         studies.read_table1_csv(path)
 
 
-def test_the_committed_studies_read():
+def test_the_committed_studies_read_as_their_files_say():
     found = studies.find_table1_studies(studies.Path("figures"))
-    assert found and all(isinstance(s.cells_by_seed[min(s.cells_by_seed)], pd.DataFrame) for s in found)
-    assert all(path.endswith("table1.csv") and len(digest) == 64 for s in found for path, digest in s.files.values())
+    assert {s.name for s in found} >= {"table1_pairs_m120k"}
+    for study in found:
+        for seed, (path, digest) in study.files.items():
+            assert Path(path) == Path("figures") / f"{study.name}_s{seed}" / "table1.csv"
+            assert digest == hashlib.sha256(Path(path).read_bytes()).hexdigest()
+            raw = pd.read_csv(path)
+            cells = study.cells_by_seed[seed]
+            assert len(cells) == len(raw) and np.allclose(cells.estimate, raw.estimate, equal_nan=True)
+            trained = raw[raw.model.isin(studies.PAPER_MODELS) & raw.estimate.notna()].model.nunique()
+            assert study.models_trained()[seed] == trained

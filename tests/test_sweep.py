@@ -12,7 +12,9 @@ import time
 
 import psutil
 
+from prefstudy.learning.train import load_checkpoint
 from tests.conftest import ROOT, chain_command, run_chain
+from tests.optimizer_steps import first_steps_env, first_steps_in
 from tests.test_faults import interruptible
 
 SMOKE = ROOT / "configs/smoke.yaml"
@@ -86,10 +88,15 @@ def test_a_killed_sweep_resumes_to_the_same_numbers(chain, tmp_path):
     time.sleep(1)
     executing = [p for p in psutil.process_iter(["cmdline"]) if str(config) in " ".join(p.info["cmdline"] or [])]
     assert not [p for p in family + executing if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
-    resumed = run_chain(chain, "--to", "05", config=config, command="sweep")
+    (checkpoint,) = folder.glob("checkpoint_*.pt")
+    saved = load_checkpoint(checkpoint)["state"]["step"]
+    args, env = chain_command(chain, "--to", "05", config=config, command="sweep")
+    resumed = subprocess.run(args, cwd=ROOT, env=first_steps_env(env, tmp_path / "first-steps"), capture_output=True, text=True, timeout=1500)
     assert resumed.returncode == 0 and "(1/1 tasks done)" in resumed.stdout, resumed.stderr[-2000:]
-    # it resumed from the checkpoint (a rerun from scratch gives the same bytes: training is deterministic)
-    assert re.search(r"train_model distribution_none: done in [\d.]+ s \(resumed from step [1-9]\d*\)", resumed.stdout), resumed.stdout
+    assert re.search(rf"train_model distribution_none: done in [\d.]+ s \(resumed from step {saved}\)", resumed.stdout), resumed.stdout
+    # it resumed the optimiser's state, not only the log line: a rerun from scratch gives the same
+    # bytes (training is deterministic) but its first step is step 1
+    assert first_steps_in(tmp_path / "first-steps") == [saved + 1]
     assert (folder / "evaluation.csv").read_bytes() == want
 
 

@@ -60,7 +60,9 @@ def test_tpr_aor_and_pr_by_hand():
     assert consistent.tolist() == [[True, True, False], [True, True, False], [False, False, True]]
     draws = np.stack([perfectly_rational(consistent, np.random.default_rng(s)) for s in range(200)])
     assert set(draws[:, 0]) == {0, 1} and set(draws[:, 2]) == {2}
-    assert (perfectly_rational(consistent, np.random.default_rng(7)) == perfectly_rational(consistent, np.random.default_rng(7))).all()
+    # its draws come from the generator it is given, not numpy's global state: recorded for seed 7
+    np.random.seed(1)
+    assert perfectly_rational(consistent, np.random.default_rng(7)).tolist() == [1, 1, 2]
     # no consistent preference: uniform over all
     none = perfectly_rational(np.zeros((3000, 3), bool), np.random.default_rng(0))
     assert np.allclose(np.bincount(none) / 3000, 1 / 3, atol=0.03)

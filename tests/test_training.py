@@ -6,9 +6,10 @@ from prefstudy.core.config import DatasetConfig, StudyConfig, TrainingConfig
 from prefstudy.core.errors import ArtifactError
 from prefstudy.learning.examples import Examples
 from prefstudy.learning.model import head_losses, pool_tensors
-from prefstudy.learning.train import GridPoint, build_model, load_checkpoint, predict, train_one
+from prefstudy.learning.train import GridPoint, build_model, checkpoint_key, load_checkpoint, predict, train_one
 from prefstudy.planning.kitchen import BOWL, CABS, FRIDGE, FRUIT, ROBOT, TARGETS, Episode, habitat_solution
 from prefstudy.planning.trajectory import replay
+from tests.optimizer_steps import optimizer_steps
 
 R = ROBOT
 HEADS = (3, 2)
@@ -111,8 +112,12 @@ def test_interrupted_training_resumes_to_the_same_result(tmp_path):
 
     with pytest.raises(Interrupt):
         train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=3, on_evaluation=stop_after(5))
-    resumed = train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=3)
+    saved = load_checkpoint(tmp_path / "resumed.pt")["state"]["step"]
+    with optimizer_steps() as steps:
+        resumed = train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=3)
     assert resumed.history == whole.history
+    # the optimiser's state came back: a run that retrained from scratch (same bytes) starts at 1
+    assert saved == whole.history[4]["step"] and steps[0] == saved + 1 and len(steps) == whole.history[-1]["step"] - saved
     other_seed = train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=4)
     assert other_seed.history != whole.history  # another run's checkpoint is not resumed
     other_data, _ = tiny_examples(seed=2)
@@ -161,7 +166,7 @@ def test_early_stopping_ends_a_run_patience_evaluations_after_its_best(tmp_path)
     assert result.best_val_loss == losses[best]
 
 
-def test_shared_first_layer_equals_the_current_forward_in_loss_and_gradients():
+def test_shared_first_layers_equal_the_current_forward_in_loss_and_gradients():
     pool = pool_tensors(tiny_pool(), with_state=False)
     torch.manual_seed(0)
     model = build_model(tiny_config(), HEADS, pool)
@@ -171,14 +176,19 @@ def test_shared_first_layer_equals_the_current_forward_in_loss_and_gradients():
     choices = torch.as_tensor(rng.integers(3, size=(40, 2)))
     targets = [torch.softmax(torch.randn(40, k), 1) for k in HEADS]
     grads = []
-    for forward in (model.forward, model.forward_shared):
+    for forward in (model.forward, model.forward_shared, model.forward_slots):
         model.zero_grad()
-        loss = head_losses(forward(pool, queries, choices), targets).sum()
+        logits = forward(pool, queries, choices)
+        loss = head_losses(logits, targets).sum()
         loss.backward()
-        grads.append((loss.item(), [p.grad.clone() for p in model.parameters()]))
-    assert grads[0][0] == pytest.approx(grads[1][0], abs=1e-5)
-    for a, b in zip(grads[0][1], grads[1][1]):
-        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+        grads.append((loss.item(), [z.detach() for z in logits], [p.grad.clone() for p in model.parameters()]))
+    reference = grads[0]
+    for other in grads[1:]:
+        assert other[0] == pytest.approx(reference[0], abs=1e-5)
+        for a, b in zip(reference[1] + reference[2], other[1] + other[2]):
+            torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+        # every parameter of the first layer gets a gradient that is not zero (a block dropped would be)
+        assert all(g.abs().sum() > 0 for g in other[2])
 
 
 def test_sampling_by_sequence_visits_every_example_once_in_whole_sequences(tmp_path):
@@ -250,6 +260,27 @@ def test_a_resumed_run_performs_only_the_remaining_steps_and_evaluations(tmp_pat
     assert seen == whole.history[5:]
     assert len(steps) == whole.history[-1]["step"] - checkpoint_step
     assert resumed.history == whole.history
+
+
+def test_checkpoints_every_few_seconds_resume_from_the_last_written_and_end_the_same(tmp_path, capsys, monkeypatch):
+    from prefstudy.learning import train
+
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    config = tiny_config(max_epochs=6.0, checkpoint_every_s=2.5)
+    data, _ = tiny_examples(seed=1)
+    point = GridPoint(8, 0.01)
+    whole = train_one(config, point, pool, data, data, HEADS, tmp_path / "whole.pt", seed=3)
+    clock = iter(range(10_000))  # each reading of the clock one second later
+    monkeypatch.setattr(train.time, "monotonic", lambda: float(next(clock)))
+    hook, _ = counting(stop_at=5)
+    with pytest.raises(Interrupted):
+        train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=3, on_evaluation=hook)
+    capsys.readouterr()
+    # the clock reads 1, 2, 3 s at evaluations 1-3: only the third is written, then 2 s pass by the fifth
+    resumed = train_one(config, point, pool, data, data, HEADS, tmp_path / "resumed.pt", seed=3)
+    assert f"resumed.pt: resumed at step {whole.history[2]['step']} (3 evaluations done)" in capsys.readouterr().out
+    assert resumed.history == whole.history
+    assert set(resumed.seconds) == set(train.PHASES) and resumed.seconds["steps"] > 0
 
 
 def test_a_checkpoint_of_other_training_code_is_not_resumed(tmp_path, capsys, monkeypatch):
@@ -345,3 +376,19 @@ def test_a_bf16_config_on_a_cpu_without_bf16_is_refused_before_any_stage(tmp_pat
                             cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
     assert result.returncode == 2 and "key 'training.precision': bf16 needs native bfloat16" in result.stderr
     assert "Traceback" not in result.stderr and not (tmp_path / "data").exists()  # refused before stage 01
+
+
+def test_a_checkpoints_identity_leaves_out_scheduling_and_the_grids_other_points():
+    pool = pool_tensors(tiny_pool(), with_state=False)
+    data, _ = tiny_examples()
+    point = GridPoint(16, 0.01)
+
+    def key(config, p=point, seed=0):
+        return checkpoint_key(config, p, pool, data, data, HEADS, seed, "concat")
+
+    base = key(tiny_config())
+    rescheduled = tiny_config(batch_sizes=(16, 64), learning_rates=(0.01, 0.1), parallel=3, checkpoint_every_s=30.0,
+                              models=("single_none",))
+    assert key(rescheduled) == base  # the grid's other points, the models listed and the scheduling
+    assert key(tiny_config(weight_decay=0.1)) != base and key(tiny_config(threads=2)) != base
+    assert key(tiny_config(), GridPoint(64, 0.01)) != base and key(tiny_config(), seed=1) != base

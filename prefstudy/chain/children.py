@@ -14,9 +14,11 @@ import time
 from pathlib import Path
 from typing import IO
 
-from ..core.artifacts import PROJECT_ROOT
+from ..core.artifacts import FORCE_ENV, PROJECT_ROOT
 
 RUNNER_ENV = "PREFSTUDY_RUNNER_PID"  # an execute child's parent, which it dies with
+# "1" in the children of ``run --force``: their notebooks compute again what they would read from a
+# cache (stage 02 plans every problem again: :func:`prefstudy.planning.pool.forced`)
 STOP_GRACE_S = 4.0  # how long interrupted kernels get to clean up before they are killed
 
 
@@ -42,11 +44,16 @@ def execute_error(log: IO[str], returncode: int) -> str:
 
 
 RESUMED = re.compile(r"resumed at step (\d+)")  # what train_one prints when it resumes from a checkpoint
+# what train_one prints when it drops a checkpoint of another run (other code, data or settings)
+FOREIGN_CHECKPOINT = re.compile(r"written by another run \(code, data or settings differ\): training from the start")
+# lines of a notebook's outputs that the runner repeats in its own output, each on its own line:
+# a planner-cache entry discarded by the plan check (prefstudy.planning.pool.plan_pool)
+REPEATED = re.compile(r"^.*: its cached plans fail the plan check .*$", re.MULTILINE)
 
 
-def resumed_step(executed: Path, log: IO[str] | None = None) -> int | None:
-    """The step a training notebook resumed at ("resumed at step N" in its executed copy's
-    outputs or in the child's log, the last such line), or None when it started afresh."""
+def output_texts(executed: Path, log: IO[str] | None = None) -> list[str]:
+    """What a notebook printed: the text of every output of its executed copy (a missing or
+    unreadable copy has none), then the child's log."""
     texts = []
     try:
         cells = json.loads(Path(executed).read_text()).get("cells", [])
@@ -59,25 +66,41 @@ def resumed_step(executed: Path, log: IO[str] | None = None) -> int | None:
     if log is not None:
         log.seek(0)
         texts.append(log.read())
-    found = [int(m) for text in texts for m in RESUMED.findall(text)]
+    return texts
+
+
+def resumed_step(executed: Path, log: IO[str] | None = None) -> int | None:
+    """The step a training notebook resumed at ("resumed at step N" in its executed copy's
+    outputs or in the child's log, the last such line), or None when it started afresh."""
+    found = [int(m) for text in output_texts(executed, log) for m in RESUMED.findall(text)]
     return found[-1] if found else None
 
 
 def resumed_note(executed: Path, log: IO[str] | None = None) -> str:
-    """`` (resumed from step N)`` for a progress line, or nothing."""
-    step = resumed_step(executed, log)
-    return "" if step is None else f" (resumed from step {step})"
+    """For a progress line: `` (resumed from step N)`` when the training resumed, ``checkpoint from
+    other code: retraining`` when it dropped a checkpoint of another run, both, or nothing."""
+    texts = output_texts(executed, log)
+    found = [int(m) for text in texts for m in RESUMED.findall(text)]
+    parts = [*(["checkpoint from other code: retraining"] if any(FOREIGN_CHECKPOINT.search(t) for t in texts) else []),
+             *([f"resumed from step {found[-1]}"] if found else [])]
+    return f" ({'; '.join(parts)})" if parts else ""
+
+
+def repeated_lines(executed: Path, log: IO[str] | None = None) -> list[str]:
+    """The lines of a notebook's outputs that the runner repeats (:data:`REPEATED`), each once, in order."""
+    return list(dict.fromkeys(line.strip() for text in output_texts(executed, log) for line in REPEATED.findall(text)))
 
 
 class Child:
     """One notebook executing in a child process (its own session)."""
 
-    def __init__(self, label: str, variant: str | None, args: list[str]) -> None:
+    def __init__(self, label: str, variant: str | None, args: list[str], force: bool = False) -> None:
         self.label = label
         self.variant = variant
         self.output = Path(args[1])  # the executed copy
         self.started = time.perf_counter()
-        self.process, self.log = start_execute(args)
+        env = {k: v for k, v in os.environ.items() if k != FORCE_ENV}
+        self.process, self.log = start_execute(args, {**env, FORCE_ENV: "1"} if force else env)
 
     def error(self) -> str:
         return execute_error(self.log, self.process.returncode)

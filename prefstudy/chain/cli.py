@@ -96,20 +96,27 @@ def _project_path(path: Path) -> str:
 
 
 def _serve(args: argparse.Namespace, notebook: Path) -> None:
-    from ..session.serving import draw_page_storyboards, page_server
+    from ..session.serving import draw_page_storyboards, page_server, port_in_use
 
     if args.config is None:
         raise PrefstudyError("sessions serve: give the study's --config (e.g. configs/default.yaml)")
+    if port_in_use(args.port):  # before the storyboards: a busy port is known at once
+        raise PrefstudyError(f"sessions serve: port {args.port} on 127.0.0.1 is in use (another page server?); "
+                             "stop what listens there, or give another --port")
+    signal.signal(signal.SIGTERM, terminate_as_interrupt)  # kill (SIGTERM) stops the servers as Ctrl-C does
     started = time.perf_counter()
     drawn, shown = draw_page_storyboards(args.config, args.episode)
     print(f"storyboards of episode {args.episode}: {shown} queries, {drawn} drawn now ({time.perf_counter() - started:.0f} s), "
           "the others read from data/<study>/storyboards/")
     with page_server(notebook, args.port, args.pool, output=None, refill_s=args.refill_s) as server:
-        print(f"Query session: open http://127.0.0.1:{args.port}/ in a browser (Ctrl-C stops the server)", flush=True)
+        print(f"Query session: open http://127.0.0.1:{server.port}/ in a browser (Ctrl-C stops the server)", flush=True)
         try:
-            server.voila.wait()
-        except KeyboardInterrupt:
-            pass
+            code = server.voila.wait()
+        except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the servers stop, as asked
+            return
+    if server.failure is not None:
+        raise PrefstudyError(f"sessions serve: {server.failure}")
+    raise PrefstudyError(f"sessions serve: the page server (Voilà) ended with code {code}; start it again (make session)")
 
 
 def _scaling(args: argparse.Namespace) -> None:

@@ -25,7 +25,7 @@ from pathlib import Path
 from ..core.artifacts import DATA_ROOT_ENV, FIGURES_ROOT_ENV, PROJECT_ROOT, data_root, figures_root
 from ..core.config import load_config
 from ..core.errors import PrefstudyError
-from .children import Child, resumed_note, stop_children
+from .children import Child, repeated_lines, resumed_note, stop_children
 from .pending import has_work, missing_artifacts, stale_variants
 from .publish import publish
 from .stages import STAGES, stage_outcome, stale_problem
@@ -171,10 +171,12 @@ def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cel
             while todo and len(running) < workers and not failed:
                 label, variant, args = todo.pop(0)
                 print(f"[{spec.number}] {label}: running {spec.notebook}", flush=True)
-                running.append(Child(label, variant, args))
+                running.append(Child(label, variant, args, force))
             time.sleep(0.1)
             for child in [c for c in running if c.process.poll() is not None]:
                 running.remove(child)
+                for line in repeated_lines(child.output, child.log):  # what the notebook said that the runner must say too
+                    print(f"[{spec.number}] {child.label}: {line}", flush=True)
                 finished, notes = stage_outcome(config, spec.id, child.variant) if child.process.returncode == 0 else (False, [])
                 if finished:
                     done.append(child.label)

@@ -25,6 +25,8 @@ from .lifetime import exit_if_owner_died
 
 DATA_ROOT_ENV = "PREFSTUDY_DATA"
 FIGURES_ROOT_ENV = "PREFSTUDY_FIGURES"
+# set to "1" by `run --force` for its notebooks: a forced stage reads no cache (the planner's)
+FORCE_ENV = "PREFSTUDY_FORCE"
 
 
 def _umask() -> int:

@@ -32,8 +32,9 @@ def _range(lo: float | None = None, hi: float | None = None, *, lo_open: bool = 
 
 @dataclass(frozen=True)
 class EpisodesConfig:
-    """Problem instances: ``count`` seeded random sets of initially open receptacles, or an
-    explicit list (``initially_open``, one list per episode)."""
+    """Problem instances: ``count`` random sets of initially open receptacles drawn with
+    ``seed`` (episode 0 is always Habitat's own, every receptacle closed), or an explicit list
+    (``initially_open``, one list of receptacle names per episode)."""
 
     count: int = field(default=4, metadata=_range(1, 32))
     seed: int = field(default=0, metadata=_range(0))
@@ -42,7 +43,8 @@ class EpisodesConfig:
 
 @dataclass(frozen=True)
 class SubPreferenceConfig:
-    """One sub-preference: the feature it weighs and the weight of each value."""
+    """One sub-preference: the ``feature`` of a plan it weighs (one of :data:`FEATURE_NAMES`) and
+    the weight of each of its ``values`` (its head's classes, in this order)."""
 
     feature: str = field(metadata=_range(choices=FEATURE_NAMES))
     values: dict[str, float] = field(default_factory=dict)
@@ -66,6 +68,14 @@ def _default_preferences() -> dict[str, SubPreferenceConfig]:
 class PlannerConfig:
     """The planner and how its problems are weighted.
 
+    ``name``: the planner (``symk``, SymK's top-k symbolic search: the only one installed here;
+    the paper used OPTIC). ``top_k``: plans asked per problem (stage 02's pool takes the k
+    cheapest of each compiled preference problem; a problem may have fewer). ``timeout_s``: the
+    wall-clock limit of one SymK run: stage 02 refuses a problem that reaches it (the pool would
+    miss plans); notebook 08's closed loop records a timed-out problem as timed out and scores the
+    pool's argmin for it instead (so, on a machine busy enough to reach it, 08's SymK check depends
+    on the load; raise it, or keep ``closed_loop.symk_sample`` small). ``workers``: planner
+    processes at once (also the plan checker's).
     ``preference_weight`` converts one unit of preference cost into metres of travel; it is
     large enough that plans are ordered by preference cost first, then by distance.
     ``cost_scale`` is the planner's integer cost units per metre. Symbolic search walks the
@@ -111,7 +121,9 @@ class DatasetConfig:
     preferences repeat across train/val/test), ``pairs`` (every preference in every split) or
     ``examples`` (a diagnosis, not the paper's split: the examples of one grid of sequences and
     preferences assigned to the splits at random, so that sequences, and examples, recur).
-    ``replicates``: noisy replicates per (sequence, preference).
+    ``fractions``: the train, validation and test shares of what the split divides (pairs,
+    preferences or examples), in that order, summing to 1. ``replicates``: noisy replicates per
+    (sequence, preference).
     """
 
     examples: int = field(default=30_000, metadata=_range(3, 100_000_000))
@@ -124,9 +136,17 @@ class DatasetConfig:
 # The paper's noise levels as labels (its Table I): the default models'. A study's own are its
 # users.betas', and every table and figure takes them from its data.
 PAPER_LEVELS = ("none", "10", "1", "0.5")
-# training keys that schedule work but do not change what a model learns (not part of a stage's
-# or a checkpoint's identity)
-SCHEDULING_KEYS = ("models", "parallel")
+# The identity rules: which keys decide a stage, a checkpoint and a study.
+# A stage's: every key of the sections it reads, but the training keys that schedule work and do
+# not change what a model learns.
+SCHEDULING_KEYS = ("models", "parallel", "checkpoint_every_s")
+# A checkpoint's: the training section, less those and the grid (a run is one point of it).
+CHECKPOINT_NOT_KEYS = (*SCHEDULING_KEYS, "batch_sizes", "learning_rates")
+# A study's, which its participants' sessions belong to: what defines its data (the kitchen and
+# its episodes, the preferences, the planner's pool, the users' model and the split, which decides
+# the test pairs a page asks); not the training section, nor the planner's worker count.
+STUDY_SECTIONS = ("seed", "episodes", "preferences", "planner", "users", "dataset")
+NOT_STUDY_KEYS = {"planner": ("workers",)}
 ARCHITECTURES = ("concat", "set", "compositional")
 SUPERVISIONS = ("single", "distribution", "noisy_distribution", "posterior")
 PAPER_MODELS = (
@@ -155,13 +175,25 @@ class TrainingConfig:
     point: ``loss`` (the paper's) or ``tpr`` (validation TPR with users at the model's
     beta_train). ``seed``: the training runs' seed (initialisation, batch order, validation
     samples) where it should differ from the study's ``seed`` (a seed study: the same data,
-    trained again); null takes the study's. ``parallel`` models train at once, each on
-    ``threads`` CPU threads (or on ``device: cuda``). ``precision``: ``fp32``, or ``bf16``:
+    trained again); null takes the study's. Sizes (paper Sec. IV-B: 64, 128, 16, 512):
+    ``embedding``, the per-step embedding of a trajectory's actions and objects; ``hidden``, the
+    LSTM's hidden size over a trajectory's steps; ``choice_embedding``, the embedding of a
+    query's answer (A, B, no preference); ``mlp``, the width of the layers over the L queries'
+    concatenation. ``with_state``: whether each step's symbolic state (its true facts, one-hot)
+    joins the step's embedding (not in the paper). The grid search (paper Sec. IV-C): every
+    (``batch_sizes``, ``learning_rates``) pair is trained and the one with the best validation
+    score is kept (per model). ``weight_decay``: AdamW's, on the network's weights (the loss
+    weights have none). ``max_epochs``: the most epochs a run trains (fractions allowed) when
+    patience does not stop it first; ``max_epochs_by_architecture`` overrides it per architecture
+    (``{compositional: 40}``). ``parallel`` models train at once, each on
+    ``threads`` CPU threads, on ``device`` ``cpu`` or ``cuda``. ``precision``: ``fp32``, or ``bf16``:
     the forward pass under bfloat16 autocast, with fp32 master weights, optimizer state,
     losses and validation (it changes the model, so it is part of a stage's and a checkpoint's
     identity); bf16 needs native support (AVX512-BF16 or AMX on the CPU, a bf16 GPU), and a
     machine without it refuses the config before training starts. The same seed, precision
-    and machine type give the same bytes in both.
+    and machine type give the same bytes in both. ``checkpoint_every_s``: 0 writes a run's
+    checkpoint at every evaluation; more writes it at the first evaluation that long after the
+    last one (a resumed run ends the same, having redone more steps).
     """
 
     models: tuple[str, ...] = PAPER_MODELS
@@ -187,6 +219,7 @@ class TrainingConfig:
     parallel: int = field(default=2, metadata=_range(1, 64))
     device: str = field(default="cpu", metadata=_range(choices=("cpu", "cuda")))
     precision: str = field(default="fp32", metadata=_range(choices=("fp32", "bf16")))
+    checkpoint_every_s: float = field(default=0.0, metadata=_range(0))
 
 
 @dataclass(frozen=True)

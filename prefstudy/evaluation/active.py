@@ -165,10 +165,31 @@ def first_best(score: np.ndarray, tolerance: float = TIE_TOLERANCE) -> np.ndarra
         score: shape (..., K); ``-inf`` marks what cannot be chosen.
 
     Returns:
-        Shape (...): the chosen index of each row.
+        Shape (...): the chosen index of each row. A NaN score (of a damaged model or file) ranks
+        below every number and above ``-inf``: never chosen before a pair that may be, never
+        instead of one (NaN in ``max`` made every comparison False, and argmax then took index 0,
+        asked or not).
     """
+    score = np.where(np.isnan(score), np.finfo(np.float64).min, score)
     best = score.max(axis=-1, keepdims=True)
     return np.argmax(score >= best - tolerance, axis=-1)
+
+
+def best_available(score: np.ndarray, available: np.ndarray, tolerance: float = TIE_TOLERANCE) -> int:
+    """One session's next pair: :func:`first_best` among the ``available`` pairs only, so that a
+    pair asked before is never chosen again whatever the scores (NaN, ``-inf`` or ``+inf`` alike).
+
+    Args:
+        score: shape (C,), each candidate's score.
+        available: shape (C,), bool: not asked yet.
+
+    Raises:
+        ValueError: when no pair is available (every pair was asked).
+    """
+    choosable = np.flatnonzero(available)
+    if not len(choosable):
+        raise ValueError("every candidate pair was asked already")
+    return int(choosable[first_best(np.asarray(score, dtype=np.float64)[choosable], tolerance)])
 
 
 def run_sessions_naive(pool: QueryPool, true: np.ndarray, episode: np.ndarray, strategy: str, queries: int,
@@ -294,27 +315,107 @@ def save_learned_likelihoods(path, pool: QueryPool, likelihoods: dict[str, np.nd
     atomic_save_npz(path, pairs=pool.pairs, **{f"beta_{label}": v for label, v in likelihoods.items()})
 
 
-def load_learned_likelihood(path, pool: QueryPool, beta_label: str) -> np.ndarray:
-    """The learned answer probabilities of ``pool``'s pairs at ``beta_label`` (shape (Q, |P|, 3)).
+LEARNED_STAGE = "07_active_queries"  # the stage that writes LEARNED_LIKELIHOOD
+PROBABILITY_SUM_TOLERANCE = 1e-5  # the model's float32 softmax, read back as float64, sums to 1 within this
+
+
+def _rerun_learned(path: Path) -> str:
+    # the file lies in data/<study>/07_active_queries/
+    return f"rerun it: python -m prefstudy run --config configs/{path.parent.parent.name}.yaml --from 07"
+
+
+def learned_file_problem(path: Path) -> str | None:
+    """Why ``path`` (an existing :data:`LEARNED_LIKELIHOOD`) is not the file stage 07 wrote, in one
+    line naming it: its stage's manifest beside it is missing, damaged, another stage's, does not
+    list it, or records another SHA-256. None when the manifest vouches for it."""
+    import json
+
+    from ..core.artifacts import file_sha256
+
+    path = Path(path)
+    manifest_path = path.parent / "manifest.json"
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except OSError:
+        return f"{path}: stage 07's manifest ({manifest_path}) is missing, so nothing vouches for this file; {_rerun_learned(path)}"
+    except ValueError:
+        return f"{path}: stage 07's manifest ({manifest_path}) is damaged (not JSON); {_rerun_learned(path)}"
+    files = manifest.get("files") if isinstance(manifest, dict) else None
+    if not isinstance(files, dict) or manifest.get("stage") != LEARNED_STAGE or path.name not in files:
+        return f"{path}: {manifest_path} is not a manifest of stage {LEARNED_STAGE} that lists this file; {_rerun_learned(path)}"
+    if files[path.name] != file_sha256(path):
+        return f"{path}: changed since stage 07 wrote it (SHA-256 differs from {manifest_path}); {_rerun_learned(path)}"
+    return None
+
+
+def learned_arrays_problem(arrays: dict[str, np.ndarray], pool: QueryPool) -> str | None:
+    """Why the arrays of a :data:`LEARNED_LIKELIHOOD` are not the learned answer probabilities of
+    ``pool``'s pairs, as one line after the file's name (``key 'K': ...``); None when ``pairs``
+    holds ``pool``'s pairs and every ``beta_<label>`` has shape (Q, |P|, 3) of finite
+    probabilities that sum to 1 over the answers."""
+    if "pairs" not in arrays:
+        return "key 'pairs' missing (the candidate pairs the probabilities are of)"
+    if not np.array_equal(arrays["pairs"], pool.pairs):
+        return "key 'pairs' holds other candidate pairs than this study's test split"
+    want = (len(pool.pairs), pool.costs.shape[1], 3)
+    for key in sorted(k for k in arrays if k.startswith("beta_")):
+        values = np.asarray(arrays[key])
+        if values.shape != want:
+            return (f"key '{key}': shape {values.shape}, but this study's learned answer probabilities have shape {want} "
+                    f"({want[0]} test pairs, {want[1]} preferences, 3 answers)")
+        bad = ~np.isfinite(values)
+        if bad.any():
+            return f"key '{key}': {int(bad.sum())} of {values.size} probabilities are not finite (NaN or infinite)"
+        if values.min() < 0 or values.max() > 1:
+            return f"key '{key}': probabilities outside [0, 1] (from {values.min():.6g} to {values.max():.6g})"
+        off = np.abs(values.sum(axis=2) - 1.0)
+        if off.max() > PROBABILITY_SUM_TOLERANCE:
+            q, p = np.unravel_index(int(np.argmax(off)), off.shape)
+            return f"key '{key}': the answer probabilities of pair {q}, preference {p} sum to {values[q, p].sum():.6g}, not 1"
+    return None
+
+
+def read_learned_likelihoods(path, pool: QueryPool) -> dict[str, np.ndarray]:
+    """Stage 07's :data:`LEARNED_LIKELIHOOD` at ``path``, checked: vouched for by its stage's
+    manifest (:func:`learned_file_problem`) and holding answer probabilities of ``pool``'s pairs
+    (:func:`learned_arrays_problem`). Returns beta label -> shape (Q, |P|, 3).
 
     Raises:
-        ArtifactError: one line naming the file: missing, for other pairs, or without that beta.
+        ArtifactError: one line naming the file: missing, changed since stage 07 wrote it, not an
+            archive, for other pairs, of another shape, or not probabilities.
     """
     from ..core.artifacts import load_npz
     from ..core.errors import ArtifactError
 
-    if not Path(path).is_file():
+    path = Path(path)
+    if not path.is_file():
         raise ArtifactError(f"{path}: missing; the learned strategies need notebook 07's output: "
-                            "python -m prefstudy run --config <config> --to 07")
-    arrays = load_npz(Path(path), mmap=False)
-    if not np.array_equal(arrays["pairs"], pool.pairs):
-        raise ArtifactError(f"{path}: key 'pairs' holds other candidate pairs than this study's test split; rerun notebook 07")
-    key = f"beta_{beta_label}"
-    if key not in arrays:
-        have = ", ".join(k[5:] for k in arrays if k.startswith("beta_")) or "none"
-        raise ArtifactError(f"{path}: no learned posterior at β = {beta_label} (trained: {have}); train "
+                            f"python -m prefstudy run --config configs/{path.parent.parent.name}.yaml --to 07")
+    problem = learned_file_problem(path)
+    if problem is not None:
+        raise ArtifactError(problem)
+    arrays = load_npz(path, mmap=False)
+    problem = learned_arrays_problem(arrays, pool)
+    if problem is not None:
+        raise ArtifactError(f"{path}: {problem}; {_rerun_learned(path)}")
+    return {k.removeprefix("beta_"): np.asarray(v) for k, v in arrays.items() if k.startswith("beta_")}
+
+
+def load_learned_likelihood(path, pool: QueryPool, beta_label: str) -> np.ndarray:
+    """The learned answer probabilities of ``pool``'s pairs at ``beta_label`` (shape (Q, |P|, 3)),
+    read by :func:`read_learned_likelihoods`.
+
+    Raises:
+        ArtifactError: one line naming the file: any of :func:`read_learned_likelihoods`'s, or
+            without that beta.
+    """
+    from ..core.errors import ArtifactError
+
+    learned = read_learned_likelihoods(path, pool)
+    if beta_label not in learned:
+        raise ArtifactError(f"{path}: no learned posterior at β = {beta_label} (trained: {', '.join(learned) or 'none'}); train "
                             f"{LEARNED_MODEL.format(beta_label)} or assume another β")
-    return np.asarray(arrays[key])
+    return learned[beta_label]
 
 
 def study_curves(pool: QueryPool, test_preferences: np.ndarray, choice: ChoiceModel, levels: tuple, count: int, queries: int,

@@ -223,6 +223,37 @@ class PreferenceNet(nn.Module):
         z = self.trunk[1:](trajectory_block[sequence_of] + choice_block + first.bias)
         return [head(z) for head in self.heads]
 
+    def forward_slots(self, pool: PoolTensors, queries: torch.Tensor, choices: torch.Tensor) -> list[torch.Tensor]:
+        """The same logits, computing the first trunk layer once per (query slot, side, distinct
+        trajectory of the batch) and once per (slot, choice), then summing per example (``concat``
+        only; per-example batches).
+
+        The first layer is linear in the 2L trajectory vectors and the L choice embeddings, so
+        W x = sum_{l,s} W_{l,s} g(q_{l,s}) + sum_l W_{l,c} E[c_l]: with U distinct trajectories in
+        the batch, a (U, 2H) x (2H, 2L * mlp) matmul gives every trajectory's block in every slot,
+        and an ``embedding_bag`` sums each example's 3L rows. That costs U / B of the per-example
+        matmul, so it pays when the batch has more examples than distinct trajectories (measured:
+        1.58x at batch 1024 and 3.6x at 4096 on the default pool, slower at 256 and 512). Equal to :meth:`forward` up to
+        floating-point summation order (a test checks logits and gradients to 1e-5).
+        """
+        b, length = choices.shape
+        unique, inverse = torch.unique(queries, return_inverse=True)  # inverse: (B, L, 2)
+        encoded = self.encoder(pool, unique)  # (U, 2H)
+        first = self.trunk[0]
+        side = encoded.shape[1]
+        weight = first.weight.reshape(first.out_features, length, -1)  # (mlp, L, 4H + C)
+        trajectory_weight = weight[:, :, : 2 * side].reshape(first.out_features, 2 * length, side)  # (mlp, 2L, 2H)
+        # row u * 2L + (2l + s): trajectory u's block in slot l, side s
+        blocks = (encoded @ trajectory_weight.permute(2, 1, 0).reshape(side, -1)).reshape(-1, first.out_features)  # (U * 2L, mlp)
+        choice_table = torch.einsum("mlc,kc->lkm", weight[:, :, 2 * side :], self.choice.weight).reshape(-1, first.out_features)  # (3L, mlp)
+        slots = torch.arange(2 * length, device=queries.device)
+        trajectory_rows = inverse.reshape(b, -1) * (2 * length) + slots[None, :]  # (B, 2L)
+        choice_rows = len(blocks) + 3 * torch.arange(length, device=choices.device)[None, :] + choices  # (B, L)
+        rows = torch.cat([trajectory_rows, choice_rows], dim=1)
+        summed = F.embedding_bag(rows, torch.cat([blocks, choice_table]), mode="sum")  # (B, mlp)
+        z = self.trunk[1:](summed + first.bias)
+        return [head(z) for head in self.heads]
+
 
 class SetPreferenceNet(PreferenceNet):
     """Order-invariant (``set``): one per-query network shared by the L slots, mean-pooled over

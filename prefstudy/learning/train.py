@@ -9,7 +9,11 @@ another run is not resumed: training starts over and replaces it. "Another run" 
 code, data or settings: the key holds the hash of the sources that decide training
 (:data:`TRAINING_SOURCES`) and torch's version, the pool's tokens and every input and target,
 and the training config (precision included), grid point, seed and architecture. A resumed run
-prints ``resumed at step N``. ``training.precision: bf16`` runs the forward pass under bfloat16
+prints ``resumed at step N``. ``training.checkpoint_every_s`` > 0 writes the checkpoint at the
+first evaluation that many seconds after the last one written (and at the run's end) instead: a
+resumed run still ends where an uninterrupted one would, it only redoes more steps. Each run
+records where its wall time went (:data:`PHASES`, summed over every session that trained it,
+up to its last checkpoint). ``training.precision: bf16`` runs the forward pass under bfloat16
 autocast; weights, optimizer state, losses and validation stay fp32. On CUDA, LSTM kernels are not bit-deterministic, so a resumed GPU run
 matches an uninterrupted one only up to floating-point noise.
 """
@@ -21,6 +25,8 @@ import dataclasses
 import hashlib
 import io
 import json
+import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -30,7 +36,7 @@ import torch
 
 from ..core import streams
 from ..core.artifacts import atomic_write_bytes
-from ..core.config import SCHEDULING_KEYS, StudyConfig, TrainingConfig
+from ..core.config import CHECKPOINT_NOT_KEYS, StudyConfig, TrainingConfig
 from ..core.errors import ArtifactError, ConfigError
 from .examples import BatchPlan, Examples
 from .model import ARCHITECTURES, ModelConfig, PoolTensors, PreferenceNet, UncertaintyWeights, head_losses
@@ -76,6 +82,7 @@ class TrainResult:
     history: list[dict]
     alphas: np.ndarray
     kept: dict[str, KeptState]
+    seconds: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
 def model_config(training: TrainingConfig) -> ModelConfig:
@@ -213,6 +220,7 @@ class TrainingProgress:
         perm: this epoch's permutation of the batch units.
         done: early stopping or the step limit reached.
         loss_since_evaluation: the sum of the training losses since the last evaluation.
+        seconds: wall seconds per phase of :data:`PHASES`, over every session of this run.
     """
 
     step: int = 0
@@ -222,6 +230,16 @@ class TrainingProgress:
     perm: np.ndarray | None = None
     done: bool = False
     loss_since_evaluation: float = 0.0
+    seconds: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    @contextmanager
+    def timed(self, phase: str):
+        """Add the block's wall seconds to ``seconds[phase]``."""
+        started = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[phase] = self.seconds.get(phase, 0.0) + time.perf_counter() - started
 
 
 @dataclass
@@ -288,7 +306,7 @@ def checkpoint_key(config: StudyConfig, point: GridPoint, pool: PoolTensors, tra
     """What a checkpoint must carry to be resumed: the same code, training config, grid point,
     seed and data. Scheduling keys and the grid's other points (this run is ``point``) do not
     change a run."""
-    identity = {k: v for k, v in dataclasses.asdict(config.training).items() if k not in (*SCHEDULING_KEYS, "batch_sizes", "learning_rates")}
+    identity = {k: v for k, v in dataclasses.asdict(config.training).items() if k not in CHECKPOINT_NOT_KEYS}
     return json.dumps([identity, dataclasses.asdict(point), seed, train.fingerprint(), val.fingerprint(), pool_fingerprint(pool),
                        training_code_hash(), list(head_sizes), architecture, CHECKPOINT_FORMAT], sort_keys=True)
 
@@ -304,12 +322,22 @@ def _resume(run: _Run, checkpoint: Path, key: str) -> None:
     print(f"{checkpoint.name}: resumed at step {run.progress.step} ({len(run.progress.history)} evaluations done)")
 
 
-def _train_step(run: _Run, plan: BatchPlan, pool: PoolTensors, train: Examples, forward: Callable, t: TrainingConfig) -> None:
+# where a run's wall time goes: drawing and copying batches, optimiser steps (forward, backward,
+# update), validation, checkpoint writes
+PHASES = ("data", "steps", "validation", "checkpoints")
+
+
+def _next_batch(run: _Run, plan: BatchPlan, train: Examples, device: str) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
     progress = run.progress
     position = progress.step % plan.steps_per_epoch
     if position == 0 or progress.perm is None:
         progress.perm = run.rng.permutation(plan.units)
-    q, c, targets = train.batch(plan.batch(progress.perm, position), t.device)
+    return train.batch(plan.batch(progress.perm, position), device)
+
+
+def _train_step(run: _Run, batch: tuple, pool: PoolTensors, forward: Callable, t: TrainingConfig) -> None:
+    progress = run.progress
+    q, c, targets = batch
     run.model.train()
     # bf16: the forward's matmuls and LSTM in bfloat16; the losses from fp32 logits
     with torch.autocast(device_type=t.device, dtype=torch.bfloat16, enabled=t.precision == "bf16"):
@@ -382,18 +410,41 @@ def train_one(
     key = checkpoint_key(config, point, pool, train, val, head_sizes, seed, architecture)
     _resume(run, checkpoint, key)
     schedule = _Schedule.of(t, train, val, point, architecture)
-    forward = run.model.forward_shared if t.sampling == "sequences" and architecture == "concat" else run.model.forward
+    forward = training_forward(run.model, t, point, architecture, len(pool.lengths))
     pool = PoolTensors(*(x.to(t.device) if x is not None else None for x in (pool.actions, pool.args, pool.states, pool.lengths)))
+    saved_at = time.monotonic()
     while not run.progress.done:
-        _train_step(run, schedule.plan, pool, train, forward, t)
-        if schedule.evaluates_at(run.progress.step):
-            record = _evaluate(run, schedule, pool, val, t)
-            _save(checkpoint, run.checkpoint(key))
+        progress = run.progress
+        with progress.timed("data"):
+            batch = _next_batch(run, schedule.plan, train, t.device)
+        with progress.timed("steps"):
+            _train_step(run, batch, pool, forward, t)
+        if schedule.evaluates_at(progress.step):
+            with progress.timed("validation"):
+                record = _evaluate(run, schedule, pool, val, t)
+            if progress.done or time.monotonic() - saved_at >= t.checkpoint_every_s:
+                with progress.timed("checkpoints"):
+                    _save(checkpoint, run.checkpoint(key))
+                saved_at = time.monotonic()
             if on_evaluation is not None:
                 on_evaluation(record)
     kept = {rule: KeptState(**values) for rule, values in run.progress.kept.items()}
     run.weights.load_state_dict(kept[t.selection].weights)
-    return TrainResult(point, kept[t.selection].state, kept[t.selection].val_loss, run.progress.history, run.weights.alphas, kept)
+    return TrainResult(point, kept[t.selection].state, kept[t.selection].val_loss, run.progress.history, run.weights.alphas, kept,
+                       dict(run.progress.seconds))
+
+
+def training_forward(model: PreferenceNet, t: TrainingConfig, point: GridPoint, architecture: str, trajectories: int) -> Callable:
+    """The cheapest of the paper architecture's equal forwards for these batches: its first
+    layer once per sequence for whole-sequence batches, once per (slot, distinct trajectory)
+    when a batch has at least 4 examples per trajectory of the pool; else the plain forward.
+    (One step at the paper's sizes on the default pool, 206 trajectories, one thread: the slots
+    0.80x the plain forward at batch 256, 0.89x at 512, 1.58x at 1024, 3.6x at 4096.)"""
+    if architecture != "concat":
+        return model.forward
+    if t.sampling == "sequences":
+        return model.forward_shared
+    return model.forward_slots if point.batch_size >= 4 * trajectories else model.forward
 
 
 def grid(training: TrainingConfig) -> list[GridPoint]:

@@ -24,6 +24,7 @@ from .examples import Examples
 from .model import PoolTensors, pool_tensors
 from .train import (
     SELECTION_RULES,
+    GridPoint,
     TrainResult,
     build_model,
     grid,
@@ -75,34 +76,42 @@ def split_examples(dataset_folder: Path, targets_folder: Path, split_name: str, 
                     np.asarray(split.example_sequence))
 
 
+def train_point(config: StudyConfig, spec: ModelSpec, point: GridPoint, tensors: PoolTensors, train: Examples, val: Examples,
+                space: PreferenceSpace, folder: Path, on_evaluation: Callable[[dict], None] | None = None) -> tuple[float, TrainResult, dict]:
+    """Train one grid point (resuming from its checkpoint in ``folder``) and score its kept state on
+    the full validation split.
+
+    Returns:
+        The selection score (lower is better), the result, and its row of the grid table
+        (``wall_s``: its training's wall seconds, over every session that trained it).
+    """
+    result = train_one(config, point, tensors, train, val, space.head_sizes, folder / f"checkpoint_{point.tag}.pt",
+                       config.training_seed, on_evaluation, spec.architecture)
+    model = _eval_model(config, spec, result.best_state, tensors, space)
+    metrics = validation_metrics(model, tensors, val, np.arange(len(val)), "cpu")
+    row = {"batch_size": point.batch_size, "learning_rate": point.learning_rate, "val_loss": metrics["loss"],
+           "val_tpr": metrics["tpr"], "evaluations": len(result.history), "steps": result.history[-1]["step"],
+           "epochs": round(result.history[-1]["epoch"], 3), "best_epoch": round(result.kept[config.training.selection].epoch, 3),
+           "alphas": np.round(result.alphas, 3).tolist(), "wall_s": round(sum(result.seconds.values()), 1)}
+    return selection_score(metrics, config.training.selection), result, row
+
+
 def run_grid(
     config: StudyConfig, spec: ModelSpec, pool: TrajectoryPool, train: Examples, val: Examples, space: PreferenceSpace,
     folder: Path, on_evaluation: Callable[[dict], None] | None = None,
 ) -> tuple[TrainResult, pd.DataFrame, PoolTensors, dict[str, pd.DataFrame]]:
-    """Train every grid point (resuming from checkpoints); select on the full validation split
-    by ``training.selection`` (loss, or TPR with users at the model's beta_train).
+    """Train every grid point (:func:`train_point`); select on the full validation split by
+    ``training.selection`` (loss, or TPR with users at the model's beta_train).
 
     Returns:
         The selected result, one row per grid point, the pool tensors, and each grid point's
         loss curves.
     """
     tensors = pool_tensors(pool.trajectories, config.training.with_state)
-    results, rows = [], []
-    for point in grid(config.training):
-        result = train_one(config, point, tensors, train, val, space.head_sizes, folder / f"checkpoint_{point.tag}.pt",
-                           config.training_seed, on_evaluation, spec.architecture)
-        model = build_model(config, space.head_sizes, tensors, spec.architecture)
-        model.load_state_dict(result.best_state)
-        model.eval()
-        metrics = validation_metrics(model, tensors, val, np.arange(len(val)), "cpu")
-        results.append((selection_score(metrics, config.training.selection), result))
-        rows.append({"batch_size": point.batch_size, "learning_rate": point.learning_rate, "val_loss": metrics["loss"],
-                     "val_tpr": metrics["tpr"],
-                     "evaluations": len(result.history), "steps": result.history[-1]["step"],
-                     "epochs": round(result.history[-1]["epoch"], 3), "alphas": np.round(result.alphas, 3).tolist()})
-    best = min(results, key=lambda r: r[0])[1]
-    histories = {r.point.tag: history_frame(r) for _, r in results}
-    return best, pd.DataFrame(rows), tensors, histories
+    scored = [train_point(config, spec, point, tensors, train, val, space, folder, on_evaluation) for point in grid(config.training)]
+    best = min(scored, key=lambda r: r[0])[1]
+    histories = {result.point.tag: history_frame(result) for _, result, _ in scored}
+    return best, pd.DataFrame([row for _, _, row in scored]), tensors, histories
 
 
 def _eval_model(config: StudyConfig, spec: ModelSpec, state: dict, tensors: PoolTensors, space: PreferenceSpace):

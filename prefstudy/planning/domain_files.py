@@ -117,7 +117,9 @@ def load_planning_tasks(folder: Path) -> list[PlanningTask]:
             for e in entries
         ]
     except FileNotFoundError as error:
-        raise ArtifactError(f"{error.filename}: missing; rerun stage 01 (python -m prefstudy run --to 01 --force)") from None
+        # the folder is data/<study>/01_pddl_domain/: the study names its config
+        raise ArtifactError(f"{error.filename}: missing; rerun stage 01: python -m prefstudy run "
+                            f"--config configs/{Path(folder).resolve().parent.name}.yaml --to 01 --force") from None
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as error:
         raise ArtifactError(f"{index}: malformed task index ({error}); rerun stage 01 with --force") from None
 

@@ -128,8 +128,9 @@ def check_compiled_plans(tasks: list[PlanningTask], results: list[PlannerResult]
 
 
 def compiled_plan_failures(tasks: list[PlanningTask], results: list[PlannerResult], config: StudyConfig,
-                           cache_dir: Path | None = None) -> tuple[int, dict[int, str]]:
-    """The plans checked, and per task index whose plans fail a check, the check's one line."""
+                           cache_dir: Path | None = None, reuse: bool = True) -> tuple[int, dict[int, str]]:
+    """The plans checked, and per task index whose plans fail a check, the check's one line;
+    ``reuse`` False reads no cached verdict (every plan is checked, and its verdict written anew)."""
     from .preferences import preference_space
 
     space = preference_space(config)
@@ -140,7 +141,7 @@ def compiled_plan_failures(tasks: list[PlanningTask], results: list[PlannerResul
             continue
         key = _verdict_key(task, result, config.planner.top_k, config.planner)
         verdict = cache_dir / f"{key}.checked" if cache_dir else None
-        if verdict is not None and verdict.exists():
+        if reuse and verdict is not None and verdict.exists():
             checked += len(result.plans)
             continue
         todo.append((index, task, result, soft_goals(task.episode, space, task.preference, config.planner), verdict))

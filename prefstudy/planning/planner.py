@@ -8,7 +8,9 @@ Results are cached on disk by a hash of the compiled PDDL, ``k`` and the planner
 interrupted pool resumes where it stopped. An entry records the compiled problem's hash and the
 planner's version it was made for, and is verified against both when read (and for plans a
 top-k planner cannot give: repeated plans, costs out of order): an entry copied from another
-problem, made by another planner version, or edited and re-signed is planned again.
+problem, made by another planner version, or edited and re-signed is planned again. An entry of
+fewer than k plans is planned again too (cut and re-signed, it passes every other check);
+``reuse=False`` (``run --force``) reads no entry at all.
 
 Each planner run works in a temporary folder named after its process
 (``prefstudy-symk-<pid>-*``); the folders of processes that no longer run (a kernel killed
@@ -231,8 +233,9 @@ def _result_from_json(text: str, label: str, task_key: str, planner_version: str
 
     Raises:
         KeyError: naming the first check the entry fails (the caller plans it again): its own
-            hash, the compiled problem's hash, the planner's version, ``k``, or plans a top-k
-            planner cannot give (more than k, repeated, costs out of order).
+            hash, the compiled problem's hash, the planner's version, ``k``, plans a top-k
+            planner cannot give (more than k, repeated, costs out of order), or fewer than k
+            plans (which only planning again can tell from an entry cut and re-signed).
     """
     data = json.loads(text)
     for key, wanted in (("format", CACHE_FORMAT), ("sha256", _payload_hash(data)), ("task", task_key),
@@ -243,6 +246,11 @@ def _result_from_json(text: str, label: str, task_key: str, planner_version: str
     costs = tuple(int(c) for c in data["costs"])
     if len(plans) != len(costs) or not 0 < len(plans) <= k:
         raise KeyError("plans")
+    # an entry cut to its first plans and re-signed passes every check above, and a top-k planner
+    # may find fewer than k plans, so fewer than k is not trusted from the cache: planned again
+    # (none of the smoke's or default's problems has fewer than k plans)
+    if len(plans) < k:
+        raise KeyError("fewer than k plans")
     if len(set(plans)) != len(plans):
         raise KeyError("plans repeat")
     if list(costs) != sorted(costs):
@@ -263,11 +271,15 @@ def solve_all(
     workers: int,
     cache_dir: Path | None = None,
     progress: Callable[[PlannerResult], None] | None = None,
+    reuse: bool = True,
 ) -> list[PlannerResult]:
     """Solve every task (in parallel threads, each running a planner process).
 
     Successful results are cached under ``cache_dir`` as soon as they arrive, so a failure
     or an interruption loses no plan already found. Failures are returned, not raised.
+    ``reuse`` False reads no entry (every task is planned, and its entry written anew): an entry
+    that passes every check may still lack a plan (one cut off and re-signed), which only
+    planning again finds.
     """
     remove_stale_temp_folders()
     version = getattr(planner, "version", planner.name)  # a planner without versions: its name
@@ -275,7 +287,7 @@ def solve_all(
     def one(task: PlanningTask) -> PlannerResult:
         key = task_hash(task, k, planner.name)
         path = cache_path(cache_dir, task, k, planner) if cache_dir else None
-        if path is not None and path.exists():
+        if reuse and path is not None and path.exists():
             try:
                 return _result_from_json(path.read_text(), task.label, key, version, k)
             except (json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError):

@@ -76,13 +76,17 @@ def plan_pool(
     cache_dir: Path | None = None,
     show_progress: bool = True,
     say: Callable[[str], None] | None = None,
+    reuse: bool | None = None,
 ) -> TrajectoryPool:
     """Plan every task (stage 01's compiled problems), check every compiled plan, map back,
     de-duplicate and validate.
 
     A cache entry whose plans fail the check is discarded and planned again, with one line
     (``say``, default stderr) naming its file; a plan that fails again came from the planner
-    itself, and is an error (its entry is not kept).
+    itself, and is an error (its entry is not kept). ``reuse`` False reads nothing of
+    ``cache_dir`` (every task is planned and every plan checked again, and the cache rewritten);
+    None (the default): False in a notebook of ``python -m prefstudy run --force``
+    (:func:`forced`), else True.
 
     Raises:
         PlanningError: after every task has run, if any planner run failed (the summary names
@@ -90,23 +94,28 @@ def plan_pool(
             naming the first compiled plan that fails a check.
     """
     planner = PLANNERS[config.planner.name]()
+    reuse = not forced() if reuse is None else reuse
     # disable=None: shown in a terminal, not in a notebook (where it would be stderr noise)
     with tqdm(total=len(tasks), desc="planning", unit="problem", disable=None if show_progress else True) as bar:
         results = solve_all(tasks, planner, config.planner.top_k, config.planner.timeout_s,
-                            config.planner.workers, cache_dir, lambda _: bar.update())
+                            config.planner.workers, cache_dir, lambda _: bar.update(), reuse)
     failures = [r for r in results if r.error]
     if failures:
         summary = "; ".join(f"{r.label}: {r.error}" for r in failures[:5])
         raise PlanningError(f"{len(failures)} of {len(results)} planner runs failed ({summary})")
-    checked, failures = compiled_plan_failures(tasks, results, config, cache_dir)
-    if failures and cache_dir is not None:
+    checked, failures = compiled_plan_failures(tasks, results, config, cache_dir, reuse)
+    if failures and cache_dir is not None and reuse:
         say = say or (lambda line: print(line, file=sys.stderr, flush=True))
         for index, problem in sorted(failures.items()):
             path = cache_path(cache_dir, tasks[index], config.planner.top_k, planner)
             if path.exists():
                 path.unlink()
                 say(f"{path}: its cached plans fail the plan check ({problem}); discarded, planning it again")
-        redo = sorted(failures)
+        # every task of a discarded entry, not only those that failed: tasks of one compiled problem
+        # share its entry (a base task and a preference without soft goals), and the base task's
+        # plans are not checked (it has no soft goals), so it would keep the discarded plans
+        discarded = {cache_path(cache_dir, tasks[i], config.planner.top_k, planner) for i in failures}
+        redo = [i for i, task in enumerate(tasks) if cache_path(cache_dir, task, config.planner.top_k, planner) in discarded]
         fresh = solve_all([tasks[i] for i in redo], planner, config.planner.top_k, config.planner.timeout_s,
                           config.planner.workers, cache_dir)
         for i, result in zip(redo, fresh):
@@ -115,11 +124,22 @@ def plan_pool(
         if failed:
             raise PlanningError(f"{len(failed)} of {len(fresh)} planner runs failed ({failed[0].label}: {failed[0].error})")
         checked, failures = compiled_plan_failures(tasks, results, config, cache_dir)
-        for index in failures:  # the planner's own output fails: keep no entry of it
-            cache_path(cache_dir, tasks[index], config.planner.top_k, planner).unlink(missing_ok=True)
+    for index in failures if cache_dir is not None else ():  # the planner's own output fails: keep no entry of it
+        cache_path(cache_dir, tasks[index], config.planner.top_k, planner).unlink(missing_ok=True)
     if failures:
         raise PlanningError(failures[min(failures)])
     return dataclasses.replace(assemble_pool(tasks, results), compiled_plans_checked=checked)
+
+
+def forced() -> bool:
+    """Whether this process is a notebook of ``python -m prefstudy run --force``
+    (:data:`~prefstudy.core.artifacts.FORCE_ENV`, which the runner sets for its children): a forced
+    stage 02 plans everything again instead of reading the planner cache."""
+    import os
+
+    from ..core.artifacts import FORCE_ENV
+
+    return os.environ.get(FORCE_ENV) == "1"
 
 
 def assemble_pool(tasks: list[PlanningTask], results: list[PlannerResult]) -> TrajectoryPool:
@@ -195,7 +215,9 @@ def load_pool(path: Path) -> TrajectoryPool:
             tuple(tuple(o) for o in data["optimal"]),
         )
     except FileNotFoundError:
-        raise PrefstudyError(f"{path}: trajectory pool missing; run notebook 02 (python -m prefstudy run --to 02)") from None
+        # the pool lies in data/<study>/02_trajectory_pool/
+        raise PrefstudyError(f"{path}: trajectory pool missing; run notebook 02: "
+                             f"python -m prefstudy run --config configs/{path.parent.parent.name}.yaml --to 02") from None
     except (json.JSONDecodeError, KeyError, IndexError, TypeError) as error:
         raise PrefstudyError(f"{path}: malformed trajectory pool ({type(error).__name__}: {error}); rerun stage 02 with --force") from None
 

@@ -13,12 +13,15 @@ participants share two cores.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib.metadata
+import json
 import multiprocessing
 import os
 from collections.abc import Callable, Iterable
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -26,11 +29,33 @@ import numpy as np
 from ..core.artifacts import atomic_write_bytes
 
 
+@dataclass(frozen=True)
+class StoryboardKey:
+    """What one storyboard file is: the trajectory it shows (the SHA-256 of its steps), its title,
+    the height it is drawn at (``longest``: the steps of the taller plan of its pair) and the
+    drawing code it was drawn by (:func:`drawing_sources` and matplotlib's version, hashed)."""
+
+    trajectory: str
+    title: str
+    longest: int
+    drawing: str
+
+    def line(self) -> bytes:
+        """The key as the file's first line (JSON, sorted keys)."""
+        return json.dumps(dataclasses.asdict(self), sort_keys=True, ensure_ascii=True).encode()
+
+    @property
+    def name(self) -> str:
+        """The file's name (without ``.svg``): a hash of :meth:`line`."""
+        return hashlib.sha256(self.line()).hexdigest()[:32]
+
+
 class StoryboardCache:
     """Storyboard SVGs in a folder, shared by every process that draws the same pool: one file per
-    (trajectory, title, longest plan beside it), named by a hash of those and of the drawing code
-    (:func:`drawing_sources`, matplotlib's version), and holding its own SHA-256, so
-    that a torn or altered file is drawn again, never shown.
+    :class:`StoryboardKey`, named by a hash of it. Each file holds its key, its SVG's SHA-256 and
+    the SVG; a read checks all three, so that a torn or altered file, or one copied over another
+    storyboard's name (whole, but of another trajectory, title or height), is drawn again, never
+    shown.
 
     Args:
         folder: where the files live (created when the first is written).
@@ -40,24 +65,34 @@ class StoryboardCache:
         self.folder = Path(folder)
         self._code = _drawing_code_digest()
 
-    def key(self, trajectory, title: str, longest: int) -> str:
-        """The file name's hash of one storyboard: ``trajectory`` drawn under ``title``, at the height
-        of a plan of ``longest`` steps (the taller plan of its pair sets the height)."""
-        text = f"{self._code}\0{trajectory!r}\0{title}\0{int(longest)}"
-        return hashlib.sha256(text.encode()).hexdigest()[:32]
+    def entry(self, trajectory, title: str, longest: int) -> StoryboardKey:
+        """The key of one storyboard: ``trajectory`` drawn under ``title``, at the height of a plan
+        of ``longest`` steps (the taller plan of its pair sets the height)."""
+        return StoryboardKey(hashlib.sha256(repr(trajectory).encode()).hexdigest(), str(title), int(longest), self._code)
 
-    def read(self, key: str) -> bytes | None:
-        """The SVG, or None when it was not drawn yet or its file does not match its hash."""
+    def key(self, trajectory, title: str, longest: int) -> str:
+        """The file name (without ``.svg``) of one storyboard (see :meth:`entry`)."""
+        return self.entry(trajectory, title, longest).name
+
+    def read(self, key: StoryboardKey | str) -> bytes | None:
+        """The SVG of ``key`` (a key, or a file name from :meth:`key`); None when it was not drawn
+        yet, when its file holds another key than its name's, or when its SVG does not match its hash."""
+        name = key.name if isinstance(key, StoryboardKey) else str(key)
         try:
-            data = (self.folder / f"{key}.svg").read_bytes()
+            data = (self.folder / f"{name}.svg").read_bytes()
         except OSError:
             return None
-        digest, _, svg = data.partition(b"\n")
+        held, _, rest = data.partition(b"\n")
+        digest, _, svg = rest.partition(b"\n")
+        if isinstance(key, StoryboardKey) and held != key.line():
+            return None
+        if hashlib.sha256(held).hexdigest()[:32] != name:  # a file copied over another storyboard's name
+            return None
         return svg if digest.decode("ascii", "replace") == hashlib.sha256(svg).hexdigest() else None
 
-    def write(self, key: str, svg: bytes) -> None:
-        """Store an SVG (atomically: a reader sees the old file, the new one, or none)."""
-        atomic_write_bytes(self.folder / f"{key}.svg", hashlib.sha256(svg).hexdigest().encode() + b"\n" + svg)
+    def write(self, key: StoryboardKey, svg: bytes) -> None:
+        """Store an SVG under its key (atomically: a reader sees the old file, the new one, or none)."""
+        atomic_write_bytes(self.folder / f"{key.name}.svg", key.line() + b"\n" + hashlib.sha256(svg).hexdigest().encode() + b"\n" + svg)
 
 
 def drawing_sources() -> list[Path]:
@@ -124,10 +159,10 @@ def storyboards_svg(pool, ids: tuple[int, ...], titles: tuple[str, ...]) -> list
     return [storyboard_svg([t], [title], height) for t, title in zip(shown, titles)]
 
 
-def _cache_keys(pool, ids: tuple[int, ...], titles: tuple[str, ...], cache: StoryboardCache) -> list[str]:
+def _cache_keys(pool, ids: tuple[int, ...], titles: tuple[str, ...], cache: StoryboardCache) -> list[StoryboardKey]:
     shown = [pool.trajectories[i] for i in ids]
     longest = max(len(t) for t in shown)
-    return [cache.key(t, title, longest) for t, title in zip(shown, titles)]
+    return [cache.entry(t, title, longest) for t, title in zip(shown, titles)]
 
 
 def cached_storyboards(pool, ids: tuple[int, ...], titles: tuple[str, ...], cache: StoryboardCache | None) -> list[bytes]:

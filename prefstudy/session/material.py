@@ -20,10 +20,17 @@ import numpy as np
 
 from ..core.artifacts import data_root, load_npz, stage_dir
 from ..core.config import StudyConfig, load_config
-from ..core.errors import PrefstudyError
+from ..core.errors import ArtifactError, PrefstudyError
 from ..data.dataset import load_choice_model
 from ..data.users import ChoiceModel, beta_label, parse_beta
-from ..evaluation.active import LEARNED_MODEL, QueryPool, test_query_pool
+from ..evaluation.active import (
+    LEARNED_LIKELIHOOD,
+    LEARNED_MODEL,
+    LEARNED_STAGE,
+    QueryPool,
+    read_learned_likelihoods,
+    test_query_pool,
+)
 from ..planning.pool import TrajectoryPool, load_pool
 from ..planning.preferences import PreferenceSpace, preference_space
 from .drawings import Drawings, StoryboardCache
@@ -67,11 +74,42 @@ class PageMaterial:
 
 
 def page_inputs(config: str) -> tuple[StudyConfig, TrajectoryPool, QueryPool]:
-    """The study of ``config``, its trajectory pool and its test pairs (the page's queries)."""
+    """The study of ``config``, its trajectory pool and its test pairs (the page's queries), once
+    what else the page reads of the study is checked (:func:`learned_problem`): the page server
+    and every kernel refuse a study whose files are not what they claim to be before any visitor.
+
+    Raises:
+        ArtifactError: one line naming the file: stage 02's or 03's missing (with the command that
+            makes them), or stage 07's learned answer probabilities not those that stage wrote.
+    """
     study = load_config(config)
-    pool = load_pool(stage_dir(study.name, "02_trajectory_pool") / "trajectory_pool.json")
-    costs = np.asarray(load_npz(stage_dir(study.name, "03_simulated_users") / "costs.npz")["costs"])
-    return study, pool, test_query_pool(pool.episode_index, costs, study)
+    pool_file = stage_dir(study.name, "02_trajectory_pool") / "trajectory_pool.json"
+    costs_file = stage_dir(study.name, "03_simulated_users") / "costs.npz"
+    for file in (pool_file, costs_file):
+        if not file.is_file():
+            raise ArtifactError(f"{file}: missing; the page reads stages 02 and 03 of {config}: "
+                                f"python -m prefstudy run --config {config} --to 03")
+    pool = load_pool(pool_file)
+    costs = np.asarray(load_npz(costs_file)["costs"])
+    candidates = test_query_pool(pool.episode_index, costs, study)
+    problem = learned_problem(study, candidates)
+    if problem is not None:
+        raise ArtifactError(problem)
+    return study, pool, candidates
+
+
+def learned_problem(study: StudyConfig, candidates: QueryPool) -> str | None:
+    """Why stage 07's learned answer probabilities of ``study`` (the learned strategies' likelihood)
+    cannot be used, in one line naming the file (:func:`~prefstudy.evaluation.active.read_learned_likelihoods`);
+    None when they can, or when stage 07 wrote none (a learned strategy then refuses when a session opens)."""
+    path = stage_dir(study.name, LEARNED_STAGE) / LEARNED_LIKELIHOOD
+    if not path.is_file():
+        return None
+    try:
+        read_learned_likelihoods(path, candidates)
+    except ArtifactError as error:
+        return str(error)
+    return None
 
 
 @functools.cache

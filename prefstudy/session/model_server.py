@@ -12,24 +12,32 @@ The server loads each model once: a kernel names what it wants by the pickled ``
 call it would make in its own process, and kernels that send the same call share the result.
 Predictions are made one at a time per model (a forward pass on one participant's answers
 takes a few milliseconds).
+
+The accept loop only accepts: each connection proves it has the key on a thread of its own,
+within :data:`HANDSHAKE_S`, so a local process that connects and says nothing holds up no
+kernel. The protocol is :mod:`prefstudy.session.model_process`'s, and so are the kernel's
+deadlines (:class:`~prefstudy.session.model_process.ModelLink`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
-import pickle
 import secrets
+import socket
 import threading
+import time
 from collections.abc import Callable
-from multiprocessing.connection import AuthenticationError, Client, Listener
+from multiprocessing.connection import Client, Connection, Listener, answer_challenge, deliver_challenge
 
-import numpy as np
-
-from ..core.errors import ArtifactError
+from .model_process import ModelLink, load_reply, predict_reply
 
 ADDRESS_ENV = "PREFSTUDY_MODEL_SERVER"  # the server's Unix socket
 KEY_ENV = "PREFSTUDY_MODEL_SERVER_KEY"  # its authentication key, hex: only the page server's kernels may connect
+HANDSHAKE_S = 10.0  # a kernel proves it has the key in milliseconds; a peer silent this long is dropped
+STARTING_S = 10.0  # a model server (re)starting on a busy machine listens within this (about 1 s when idle)
+BACKLOG = 64  # connections waiting for the accept loop: a wave of kernels starting at once
 
 
 def new_key() -> str:
@@ -39,19 +47,75 @@ def new_key() -> str:
 
 def serve_models(address: str, key: str, parent: int | None = None) -> None:
     """Serve predictions on the Unix socket ``address`` until killed (or, with ``parent``, until
-    that process dies): one thread per kernel connected, one load per distinct model."""
+    that process dies): one thread per kernel connected, one load per distinct model. A socket
+    file left at ``address`` (a server killed before) is replaced."""
     from ..core.lifetime import die_with_parent
 
     if parent is not None:
         die_with_parent(parent)
-    listener = Listener(address, family="AF_UNIX", authkey=bytes.fromhex(key))
-    models = _Models()
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(address)
+    listener = Listener(address, family="AF_UNIX", backlog=BACKLOG)  # no authkey: accept() must not wait on a peer
+    models, authkey = _Models(), bytes.fromhex(key)
     while True:
         try:
             connection = listener.accept()
-        except (AuthenticationError, EOFError, OSError):  # a stranger, or a kernel gone while connecting
+        except OSError:  # a peer gone while connecting, or no file descriptor left for a moment
+            time.sleep(0.05)
             continue
-        threading.Thread(target=_serve_kernel, args=(connection, models), daemon=True, name="model-client").start()
+        threading.Thread(target=_serve_kernel, args=(connection, authkey, models), daemon=True, name="model-client").start()
+
+
+def _shut(connection: Connection) -> None:
+    """Shut ``connection``'s socket down: a read blocked on it (in another thread) returns."""
+    with contextlib.suppress(OSError):
+        with socket.fromfd(connection.fileno(), socket.AF_UNIX, socket.SOCK_STREAM) as duplicate:
+            duplicate.shutdown(socket.SHUT_RDWR)
+
+
+def _handshake(connection: Connection, authkey: bytes, timeout_s: float, server: bool) -> None:
+    """multiprocessing's challenge, both ways, in the order of an authenticated Listener
+    (``server``) or Client; a peer silent for ``timeout_s`` has its socket shut down, and the
+    handshake fails (AuthenticationError, EOFError or OSError)."""
+    watchdog = threading.Timer(timeout_s, _shut, args=(connection,))
+    watchdog.daemon = True
+    watchdog.start()
+    try:
+        if server:
+            deliver_challenge(connection, authkey)
+            answer_challenge(connection, authkey)
+        else:
+            answer_challenge(connection, authkey)
+            deliver_challenge(connection, authkey)
+    finally:
+        watchdog.cancel()
+
+
+def authenticated(connection: Connection, authkey: bytes, timeout_s: float = HANDSHAKE_S) -> bool:
+    """Whether the peer of ``connection`` proves within ``timeout_s`` that it has ``authkey``."""
+    try:
+        _handshake(connection, authkey, timeout_s, server=True)
+        return True
+    except Exception:  # noqa: BLE001 - a stranger, a wrong key, a silent peer (shut down) or one gone
+        return False
+
+
+def connect(address: str, authkey: bytes, timeout_s: float = HANDSHAKE_S) -> Connection:
+    """A connection to the model server at ``address``, authenticated within ``timeout_s``: a
+    stopped server (whose socket still queues connections) does not hold the caller."""
+    connection = Client(address, family="AF_UNIX")
+    started = time.monotonic()
+    try:
+        _handshake(connection, authkey, timeout_s, server=False)
+    except (EOFError, OSError):
+        connection.close()
+        if time.monotonic() - started < timeout_s:  # not the watchdog: the server went away
+            raise
+        raise ConnectionError(f"no handshake within {timeout_s:g} s (the server is stopped or stuck)") from None
+    except BaseException:
+        connection.close()
+        raise
+    return connection
 
 
 class _Model:
@@ -61,27 +125,19 @@ class _Model:
         self._lock = threading.Lock()
         self._loaded = False
         self._predict: Callable | None = None
-        self._error: Exception | None = None
+        self._reply: tuple[bool, str | None] = (False, "the model has not loaded")
 
-    def load(self, call: bytes) -> None:
+    def load(self, call: bytes) -> tuple[bool, str | None]:
+        """Load (once); the reply that says whether the model is there."""
         with self._lock:
-            if self._loaded:
-                return
-            try:
-                load, args = pickle.loads(call)  # a kernel's module the server cannot import fails here
-                self._predict = load(*args)
-            except Exception as failure:  # noqa: BLE001 - sent to every kernel that asks, which raises it
-                self._error = failure
-            self._loaded = True
+            if not self._loaded:
+                self._predict, self._reply = load_reply(call)
+                self._loaded = True
+            return self._reply
 
-    def reply(self, queries: np.ndarray, choices: np.ndarray) -> tuple[bool, object]:
-        if self._predict is None:
-            return False, self._error
+    def reply(self, queries, choices) -> bytes:
         with self._lock:
-            try:
-                return True, self._predict(queries, choices)
-            except Exception as failure:  # noqa: BLE001 - sent to the kernel, which raises it
-                return False, failure
+            return predict_reply(self._predict, queries, choices)
 
 
 class _Models:
@@ -91,67 +147,59 @@ class _Models:
 
     def get(self, call: bytes) -> _Model:
         with self._lock:
-            model = self._models.setdefault(hashlib.sha256(call).hexdigest(), _Model())
-        model.load(call)  # outside the server's lock: a load does not hold up another model's kernels
-        return model
+            return self._models.setdefault(hashlib.sha256(call).hexdigest(), _Model())
 
 
-def _serve_kernel(connection, models: _Models) -> None:
+def _serve_kernel(connection: Connection, authkey: bytes, models: _Models) -> None:
     with connection:
+        if not authenticated(connection, authkey):
+            return
         try:
-            model = models.get(connection.recv_bytes())
-            while True:
+            call = connection.recv_bytes()
+            model = models.get(call)
+            loaded = model.load(call)  # outside the server's lock: a load does not hold up another model's kernels
+            connection.send(loaded)
+            while loaded[0]:
                 queries, choices = connection.recv()
-                connection.send(model.reply(queries, choices))
+                connection.send_bytes(model.reply(queries, choices))
         except (EOFError, OSError):  # the kernel closed its end, or died
             return
 
 
-class SharedModel:
+class SharedModel(ModelLink):
     """A kernel's end of :func:`serve_models`, called as a :class:`~prefstudy.session.model_process.ModelProcess` is:
     ``predict(queries, choices)``. It connects and names its model on a thread (the first call
-    waits for that), and raises :class:`ArtifactError` when the server cannot be reached.
+    waits for that), raises :class:`~prefstudy.session.model_process.ModelUnavailable` when the
+    server cannot be reached, fails or is late, and connects again after losing the server (the
+    page server restarts it).
 
     Args:
         address: the server's socket. key: its key (hex).
         load: ``load(*args) -> predict``, a module-level function. args: its arguments.
     """
 
+    reconnects = True
+
     def __init__(self, address: str, key: str, load: Callable[..., Callable], *args) -> None:
-        self._address = address
-        self._connection = None
-        self._failure: str | None = None
-        self._handover = threading.Thread(target=self._connect, args=(key, pickle.dumps((load, args))), daemon=True,
-                                          name="model-handover")
-        self._handover.start()
+        import pickle
 
-    def _connect(self, key: str, call: bytes) -> None:
-        try:
-            self._connection = Client(self._address, family="AF_UNIX", authkey=bytes.fromhex(key))
-            self._connection.send_bytes(call)
-        except (AuthenticationError, EOFError, OSError, ValueError) as failure:
-            self._failure = f"{failure.__class__.__name__}: {failure}"
+        self._address, self._key = address, bytes.fromhex(key)
+        super().__init__(f"the experimenter's model server at {address}", pickle.dumps((load, args)))
 
-    def __call__(self, queries: np.ndarray, choices: np.ndarray):
-        self._handover.join()
-        if self._connection is None:
-            raise ArtifactError(f"the experimenter's model server at {self._address} cannot be reached ({self._failure}); "
-                                "restart the page server (make session)")
-        try:
-            self._connection.send((queries, choices))
-            ok, reply = self._connection.recv()
-        except (EOFError, OSError):
-            raise ArtifactError(f"the experimenter's model server at {self._address} has ended; restart the page server "
-                                "(make session)") from None
-        if not ok:
-            raise reply
-        return reply
+    def _connect(self) -> Connection:
+        # The server may still be starting (its socket not there yet), or starting again after
+        # the page server restarted it: a kernel tries for a while before it goes without.
+        deadline = time.monotonic() + STARTING_S
+        while True:
+            try:
+                return connect(self._address, self._key)
+            except (FileNotFoundError, ConnectionRefusedError):
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
 
-    def close(self) -> None:
-        """Close this kernel's connection (the server goes on for the others)."""
-        self._handover.join()
-        if self._connection is not None:
-            self._connection.close()
+    def _ended(self) -> str:
+        return f"{self.where} has ended; the page server restarts it, or restart the page server (make session)"
 
 
 def shared_model(load: Callable[..., Callable], *args) -> SharedModel | None:

@@ -25,17 +25,19 @@ from __future__ import annotations
 
 import html
 import json
+import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, PrefstudyError
 from ..data.users import beta_label
 from ..evaluation.active import LEARNED_MODEL, LEARNED_PREFIX
 from .drawings import Drawings, marginal_svg
 from .files import REVEAL_ANSWERS, session_path
-from .query import QuerySession
+from .query import CANNOT_CONTINUE, PageRefusal, QuerySession
 
 REPEAT_CLICK_S = 0.25  # a click handled this soon after a new query was drawn repeats the previous one (a double click)
 
@@ -348,10 +350,37 @@ class QueryPage:
         self.show(self.session.step)
 
 
-def session_widgets(session: QuerySession, material, experimenter: bool = False):
+def session_widgets(session: QuerySession | PageRefusal, material, experimenter: bool = False):
     """The page's widget for ``session`` (:class:`QueryPage`) on a
-    :class:`~prefstudy.session.material.PageMaterial`, for notebook 09."""
-    return QueryPage(session, material.pool, material.space, experimenter, material.consent, material.drawings).widget
+    :class:`~prefstudy.session.material.PageMaterial`, for notebook 09; for a visit the page
+    does not serve (a :class:`~prefstudy.session.query.PageRefusal`, or a page that cannot be
+    built), its one sentence, with its one line on the experimenter's terminal."""
+    if isinstance(session, QuerySession):
+        try:
+            return QueryPage(session, material.pool, material.space, experimenter, material.consent, material.drawings).widget
+        except PrefstudyError as error:
+            session = PageRefusal(CANNOT_CONTINUE.format("the page cannot be shown"), str(error))
+    tell_terminal(f"query page refused a visit: {session.terminal}")
+    return refusal_widget(session)
+
+
+def refusal_widget(refusal: PageRefusal):
+    """What the visitor of a refused visit sees: its one sentence (and the page's hidden state,
+    step ``refused``, for the tests)."""
+    import ipywidgets as w
+
+    return w.HTML(f"<h3 class='page-refused'>{html.escape(refusal.visitor)}</h3>"
+                  "<span class='page-state' hidden data-step='refused'></span>")
+
+
+def tell_terminal(line: str) -> None:
+    """Write ``line`` on the terminal of the process (in a kernel: Voilà's terminal, never the
+    page; ipykernel's stderr hands its file descriptor to the terminal's copy)."""
+    text = " ".join(line.split()) + "\n"
+    try:
+        os.write(sys.stderr.fileno(), text.encode(errors="replace"))
+    except (OSError, ValueError, AttributeError):  # no file descriptor behind stderr (a captured test)
+        print(text, end="", file=sys.__stderr__ or sys.stderr)
 
 
 def write_participant_notebook(source: Path, target: Path, strategy: str | None = None, assumed_beta: str | None = None,

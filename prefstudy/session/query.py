@@ -1,11 +1,14 @@
 """The logic of a query session with a person: which pair next, on which side, the posterior,
 saving after every answer. It never draws (:mod:`prefstudy.session.page` does).
 
-The URL's query string picks the session: ``?session=<id>`` resumes a saved one (its answers
-are kept; the next query is the first unanswered one), no ``session`` starts a new one,
-``?config=configs/X.yaml`` reads another run's artifacts (a config of this repository; its
-stages 02, 03 and 05 must have run), ``?experimenter=1`` shows the experimenter's panel and
-marks a new session ``mode: experimenter`` (excluded from scoring and export).
+The URL's query string selects, it never names a file: ``?session=<id>`` resumes a saved
+session (its answers are kept; the next query is the first unanswered one), no ``session``
+starts a new one, ``?config=X`` reads another run's artifacts (``X`` the name of a config of
+this repository, ``configs/X.yaml``, which may also be written so; its stages 02, 03 and 05
+must have run), ``?experimenter=1`` shows the experimenter's panel and marks a new session
+``mode: experimenter`` (excluded from scoring and export). A visit the page cannot serve (a
+link that selects nothing here, a session that cannot be read or continued) is a
+:class:`PageRefusal`: one sentence for the visitor, one line for the experimenter's terminal.
 """
 
 from __future__ import annotations
@@ -14,15 +17,17 @@ import functools
 import hashlib
 import os
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import parse_qs
 
 import numpy as np
 
+from ..core.artifacts import PROJECT_ROOT
 from ..core.errors import ArtifactError, PrefstudyError
 from ..data.posterior import entropy, posterior_from_log, sequence_log_posterior, session_map
 from ..data.users import ChoiceModel
-from ..evaluation.active import LEARNED_PREFIX, SESSION_STRATEGIES, QueryPool, first_best, scores
+from ..evaluation.active import LEARNED_PREFIX, SESSION_STRATEGIES, QueryPool, best_available, scores
 from .files import (
     ANSWER_CODES,
     Session,
@@ -33,14 +38,82 @@ from .files import (
     save_session,
     session_path,
 )
+from .model_process import one_line
 from .study import study_sha256
 
 SIDES = ("left", "right", "none")  # what a participant clicks: "I prefer A" (left), "I prefer B" (right), "No preference"
 
 
+LINK_NOT_VALID = "This link is not valid: please ask the experimenter for a new one."
+CANNOT_CONTINUE = "This session cannot continue: {}. Please tell the experimenter."
+
+
+@dataclass(frozen=True)
+class PageRefusal:
+    """A visit the page does not serve.
+
+    Attributes:
+        visitor: the one sentence the visitor reads (no path, no id, no traceback).
+        terminal: the one line for the experimenter's terminal: the URL's key or the file, and the fix.
+    """
+
+    visitor: str
+    terminal: str
+
+
+def config_names(root: Path = PROJECT_ROOT) -> tuple[str, ...]:
+    """The studies a URL may select with ``?config=``: the names of ``configs/*.yaml`` under ``root``."""
+    return tuple(sorted(path.stem for path in (Path(root) / "configs").glob("*.yaml")))
+
+
+def url_config(value: str, default: str, root: Path = PROJECT_ROOT) -> str | None:
+    """The config file that a URL's ``?config=`` value selects, or None when it selects none.
+
+    Args:
+        value: a config's name (``smoke``), or ``configs/<name>.yaml``; nothing else.
+        default: the notebook's own config (relative to ``root``), returned as it is when
+            ``value`` selects that file (its page material is read ahead under that key).
+        root: the project's root, whose ``configs/`` holds the configs.
+    """
+    name = value.removeprefix("configs/").removesuffix(".yaml")
+    if name not in config_names(root) or value not in (name, f"configs/{name}.yaml"):
+        return None
+    path = Path(root) / "configs" / f"{name}.yaml"
+    return default if (Path(root) / default).resolve() == path.resolve() else str(path)
+
+
+def url_selection(query: dict[str, list[str]], config: str) -> tuple[str, PageRefusal | None]:
+    """The config file that the URL's parsed ``query`` selects (``config``, the notebook's own,
+    when it names none), and why the URL selects nothing this page serves, or None."""
+    chosen = config
+    if "config" in query:
+        value = query["config"][0]
+        chosen = url_config(value, config)
+        if chosen is None:
+            examples = ", ".join(n for n in ("default", "smoke") if n in config_names()) or "default"
+            return config, PageRefusal(LINK_NOT_VALID, f"page URL: key 'config': {value[:80]!r} is not a config name; give a "
+                                                       f"name of configs/ (e.g. {examples}), or leave config out for the page's own")
+    if query.get("session", [""])[0]:  # ?session= with no id starts a new session, as no key does
+        try:
+            session_path(Path("."), query["session"][0])
+        except ArtifactError as error:
+            return chosen, PageRefusal(LINK_NOT_VALID, f"page URL: key 'session': {str(error)[:200]}; give the id of a saved session")
+    if chosen != config:  # another study than the notebook's: it must have run here
+        from .material import page_inputs
+
+        try:
+            page_inputs(chosen)
+        except PrefstudyError as error:
+            return chosen, PageRefusal(LINK_NOT_VALID, f"page URL: key 'config': {error}")
+    return chosen, None
+
+
 def page_settings(config: str, session: str) -> dict:
     """The notebook's parameters, overridden by the served page's URL query string (Voilà puts
-    it in the kernel's ``QUERY_STRING``): ``config``, ``session`` and ``experimenter``.
+    it in the kernel's ``QUERY_STRING``): ``config`` (the study's config file), ``session``,
+    ``experimenter``, and ``refusal``: None, or the :class:`PageRefusal` of a URL that selects
+    nothing the page serves (a config that is not a name of ``configs/`` or has not run, a
+    session id that is not one), with ``config`` then the notebook's own and no session.
 
     In a kernel Voilà pre-started (``--preheat_kernel``, ``make session``'s pool), this is where it
     waits for its visitor: everything before (the interpreter, the imports, notebook 09's
@@ -51,9 +124,10 @@ def page_settings(config: str, session: str) -> dict:
         pass
     else:
         wait_for_request()  # returns at once unless the kernel was pre-started
-    query = parse_qs(os.environ.get("QUERY_STRING", ""))
-    return {"config": query.get("config", [config])[0], "session": query.get("session", [session])[0],
-            "experimenter": query.get("experimenter", [""])[0] in ("1", "true", "yes")}
+    query = parse_qs(os.environ.get("QUERY_STRING", ""), keep_blank_values=True)
+    chosen, refusal = url_selection(query, config)
+    return {"config": chosen if refusal is None else config, "session": "" if refusal else query.get("session", [session])[0],
+            "experimenter": query.get("experimenter", [""])[0] in ("1", "true", "yes"), "refusal": refusal}
 
 
 @functools.cache
@@ -192,7 +266,7 @@ class QuerySession:
         else:
             post = posterior_from_log(sequence_log_posterior(self.selection[self.asked], self.choices()))
             score = scores(self.strategy.removeprefix(LEARNED_PREFIX), post[None, :], self.selection, self.selection_entropy)[0]
-        return int(first_best(np.where(available, score, -np.inf)))
+        return best_available(score, available)
 
     def answer(self, query: int, answer: str) -> bool:
         """Record ``answer`` to query number ``query`` (1-based) and save; False, recording
@@ -211,8 +285,9 @@ class QuerySession:
                 name, self.model_marginals, predicted = self.predict(self.pairs[self.asked][None, :, :], self.choices()[None, :])
                 robot_map.update(model=name, model_map=int(predicted))
                 self.model_error = None
-            except ArtifactError as error:  # the experimenter's model is gone: the participant's answer still counts
-                self.model_marginals, self.model_error = None, str(error)
+            except Exception as error:  # noqa: BLE001 - whatever the model does, the participant's answer counts
+                self.model_marginals = None
+                self.model_error = str(error) if isinstance(error, ArtifactError) else one_line(error)
         self.session.answers[-1]["robot_map"] = robot_map
         self.session.complete = self.done
         if not self.save():
@@ -281,12 +356,31 @@ class QuerySession:
         return "state" if self.session.stated_preference is None else "reveal"
 
 
-def open_session(config, settings: dict, folder: Path, consent: str | None = None, **kwargs) -> QuerySession:
+def open_session(config, settings: dict, folder: Path, consent: str | None = None, **kwargs) -> QuerySession | PageRefusal:
     """A new session, or the saved one the URL names (``?session=<id>``); ``consent`` is the
-    consent screen's text, whose SHA-256 a new session records."""
-    resume = read_session(session_path(folder, settings["session"])) if settings.get("session") else None
-    return QuerySession(config, folder=folder, resume=resume, mode="experimenter" if settings.get("experimenter") else "participant",
-                        consent_sha256=None if consent is None else hashlib.sha256(consent.encode()).hexdigest(), **kwargs)
+    consent screen's text, whose SHA-256 a new session records. A visit it cannot serve is a
+    :class:`PageRefusal` (the page shows its sentence, :func:`~prefstudy.session.page.session_widgets`):
+    the URL's (``settings["refusal"]``), a session that is not there or cannot be read, or one
+    this page cannot continue (its strategy, episode or number of queries)."""
+    if settings.get("refusal") is not None:
+        return settings["refusal"]
+    resume = None
+    if settings.get("session"):
+        try:
+            path = session_path(folder, settings["session"])
+        except ArtifactError as error:
+            return PageRefusal(LINK_NOT_VALID, f"page URL: key 'session': {str(error)[:200]}; give the id of a saved session")
+        if not path.is_file():
+            return PageRefusal(LINK_NOT_VALID, f"{path}: no such session; check the link's session id (the file's name)")
+        try:
+            resume = read_session(path)
+        except ArtifactError as error:
+            return PageRefusal(CANNOT_CONTINUE.format("its saved answers cannot be read"), str(error))
+    try:
+        return QuerySession(config, folder=folder, resume=resume, mode="experimenter" if settings.get("experimenter") else "participant",
+                            consent_sha256=None if consent is None else hashlib.sha256(consent.encode()).hexdigest(), **kwargs)
+    except PrefstudyError as error:
+        return PageRefusal(CANNOT_CONTINUE.format("the page is not set up for it"), str(error))
 
 
 def learned_selection(config, candidates: QueryPool) -> Callable[[float | None], np.ndarray]:

@@ -1,0 +1,43 @@
+"""Imported at the start of every Python process of a test that puts this folder first on
+``PYTHONPATH`` and sets ``PREFSTUDY_TEST_FIRST_STEPS`` to a folder (:func:`tests.optimizer_steps.first_steps_in`):
+when the process imports torch's optimisers, an optimiser-step hook writes the step count that
+the process's first optimiser step reached to ``<folder>/<pid>.txt``. A run resumed from a
+checkpoint at step N writes N + 1 (its optimiser's state came back); a run that only says it
+resumed writes 1. The hook is installed only on that import: other processes never load torch."""
+
+import importlib.abc
+import importlib.machinery
+import os
+import sys
+
+FOLDER = os.environ.get("PREFSTUDY_TEST_FIRST_STEPS")
+
+
+def _first_step(optimizer, args, kwargs) -> None:
+    if getattr(_first_step, "written", False):
+        return
+    _first_step.written = True
+    steps = [int(state["step"]) for state in optimizer.state.values() if "step" in state]
+    with open(os.path.join(FOLDER, f"{os.getpid()}.txt"), "w") as out:
+        out.write(str(max(steps, default=0)))
+
+
+class _HookOnImport(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name != "torch.optim.optimizer":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.machinery.PathFinder.find_spec(name, path)
+        if spec is not None and spec.loader is not None:
+            execute = spec.loader.exec_module
+
+            def exec_module(module):
+                execute(module)
+                module.register_optimizer_step_post_hook(_first_step)
+
+            spec.loader.exec_module = exec_module
+        return spec
+
+
+if FOLDER:
+    sys.meta_path.insert(0, _HookOnImport())

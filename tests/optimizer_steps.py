@@ -1,0 +1,44 @@
+"""What a resumed training run really restored: the optimiser's step count at the first
+optimiser step it takes. A resume that prints "resumed at step N" and restores nothing starts at
+step 1, and its result is the same bytes (training is deterministic), so only this tells them apart."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+from torch.optim.optimizer import register_optimizer_step_post_hook
+
+HOOKS = Path(__file__).resolve().parent / "hooks"  # its sitecustomize.py hooks every process started with it
+FOLDER_ENV = "PREFSTUDY_TEST_FIRST_STEPS"
+
+
+@contextlib.contextmanager
+def optimizer_steps() -> Iterator[list[int]]:
+    """In this process: the optimiser's step count after each optimiser step taken in the block
+    (the largest over its parameters), in order."""
+    seen: list[int] = []
+
+    def record(optimizer, args, kwargs) -> None:
+        seen.append(max((int(s["step"]) for s in optimizer.state.values() if "step" in s), default=0))
+
+    handle = register_optimizer_step_post_hook(record)
+    try:
+        yield seen
+    finally:
+        handle.remove()
+
+
+def first_steps_env(env: dict, folder: Path) -> dict:
+    """``env`` for a subprocess whose every Python process records its first optimiser step's
+    count in ``folder`` (read with :func:`first_steps_in`)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    path = os.pathsep.join(p for p in (str(HOOKS), env.get("PYTHONPATH", "")) if p)
+    return {**env, "PYTHONPATH": path, FOLDER_ENV: str(folder)}
+
+
+def first_steps_in(folder: Path) -> list[int]:
+    """The first optimiser step's count of each process that trained (in pid order)."""
+    return [int(p.read_text()) for p in sorted(folder.glob("*.txt"))]
