@@ -191,6 +191,27 @@ def test_shared_first_layers_equal_the_current_forward_in_loss_and_gradients():
         assert all(g.abs().sum() > 0 for g in other[2])
 
 
+def test_validation_and_prediction_take_the_slots_for_large_chunks_with_the_plain_forwards_numbers(monkeypatch):
+    from prefstudy.learning import train
+
+    pool = pool_tensors(tiny_pool(), with_state=False)  # 4 trajectories: slots from 16 examples a chunk
+    torch.manual_seed(0)
+    model = build_model(tiny_config(), HEADS, pool).eval()
+    data, _ = tiny_examples()
+    index = np.arange(32)
+    calls = []
+    slots = model.forward_slots
+    monkeypatch.setattr(model, "forward_slots", lambda *a: calls.append(len(a[2])) or slots(*a))
+    fast = train.validation_metrics(model, pool, data, index, "cpu", batch=20)
+    predicted = predict(model, pool, data.queries, data.choices, "cpu", batch=20)
+    assert calls == [20, 20]  # the chunks of 12 take the plain forward
+    monkeypatch.setattr(train, "inference_forward", lambda model, examples, trajectories: model.forward)
+    plain = train.validation_metrics(model, pool, data, index, "cpu", batch=20)
+    assert fast["loss"] == pytest.approx(plain["loss"], abs=1e-6) and fast["tpr"] == plain["tpr"]
+    assert (predicted == predict(model, pool, data.queries, data.choices, "cpu", batch=20)).all()
+    assert calls == [20, 20]
+
+
 def test_sampling_by_sequence_visits_every_example_once_in_whole_sequences(tmp_path):
     from prefstudy.learning.examples import BatchPlan
 

@@ -142,6 +142,16 @@ def check_precision(training: TrainingConfig) -> None:
                           "set training.precision: fp32 (or train on a machine with it)")
 
 
+def inference_forward(model: PreferenceNet, examples: int, trajectories: int) -> Callable:
+    """The cheaper of the paper architecture's two equal per-example forwards for a chunk of
+    ``examples``: the slots (first layer once per slot and distinct trajectory) once the chunk
+    has at least 4 examples per trajectory of the pool, else :meth:`PreferenceNet.forward`.
+    Subclasses (``set``, ``compositional``) have their own trunk: always their forward."""
+    if type(model) is PreferenceNet and examples >= 4 * trajectories:
+        return model.forward_slots
+    return model.forward
+
+
 def validation_metrics(model: PreferenceNet, pool: PoolTensors, data: Examples, index: np.ndarray, device: str,
                        batch: int = 2048) -> dict[str, float]:
     """On ``data[index]``, from one forward pass (no gradients): ``loss``, the unweighted sum
@@ -152,7 +162,7 @@ def validation_metrics(model: PreferenceNet, pool: PoolTensors, data: Examples, 
         for start in range(0, len(index), batch):
             part = index[start : start + batch]
             q, c, t = data.batch(part, device)
-            logits = model(pool, q, c)
+            logits = inference_forward(model, len(part), len(pool.lengths))(pool, q, c)
             total += float(head_losses(logits, t).sum()) * len(part)
             predicted = torch.stack([z.argmax(dim=1) for z in logits], dim=1).cpu().numpy()
             hits += int((predicted == np.asarray(data.values[part])).all(axis=1).sum())
@@ -171,7 +181,8 @@ def predict(model: PreferenceNet, pool: PoolTensors, queries: np.ndarray, choice
         for start in range(0, len(choices), batch):
             q = torch.as_tensor(np.asarray(queries[start : start + batch], dtype=np.int64), device=device)
             c = torch.as_tensor(np.asarray(choices[start : start + batch], dtype=np.int64), device=device)
-            out.append(torch.stack([z.argmax(dim=1) for z in model(pool, q, c)], dim=1).cpu().numpy())
+            logits = inference_forward(model, len(c), len(pool.lengths))(pool, q, c)
+            out.append(torch.stack([z.argmax(dim=1) for z in logits], dim=1).cpu().numpy())
     return np.concatenate(out) if out else np.zeros((0, 0), np.int64)
 
 
@@ -444,7 +455,7 @@ def training_forward(model: PreferenceNet, t: TrainingConfig, point: GridPoint, 
         return model.forward
     if t.sampling == "sequences":
         return model.forward_shared
-    return model.forward_slots if point.batch_size >= 4 * trajectories else model.forward
+    return inference_forward(model, point.batch_size, trajectories)
 
 
 def grid(training: TrainingConfig) -> list[GridPoint]:
