@@ -7,7 +7,8 @@ Trains one model of the config at every (batch size, learning rate), each on one
 at a time, with the config's every other setting (sizes, patience, epochs, data, seed), and scores each
 point's kept state on the full validation split as stage 05 does (``train_point``). The checkpoints are
 stage 05's own (``data/<study>/05_train_model/<model>/checkpoint_bs<B>_lr<LR>.pt``): an interrupted grid
-resumes, and the point the config then names is not trained again by the sweep.
+resumes, and the point the config then names is not trained again by the sweep. Points already in
+``FOLDER/grid_<model>.csv`` are kept and not trained again.
 
 Writes ``FOLDER/grid_<model>.csv`` (default FOLDER: ``figures/<study>/``): per point the validation loss
 and TPR of its kept state, its best and last epoch, and its wall seconds per phase (data, steps,
@@ -81,9 +82,15 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or figures_root() / study.name
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"grid_{args.model}.csv"
-    rows = []
+    # the points already in the table stay, and are not trained again (a grid run on a new machine
+    # whose checkpoints are gone trains only what is missing)
+    rows = pd.read_csv(path).to_dict("records") if path.exists() else []
+    done = {(int(r["batch_size"]), float(r["learning_rate"])) for r in rows}
+    todo = [p for p in points if (p.batch_size, p.learning_rate) not in done]
+    print(f"{len(done)} points in {path}, {len(todo)} to train: {', '.join(p.tag for p in todo)}", flush=True)
+    table = pd.DataFrame(rows)
     with multiprocessing.get_context("spawn").Pool(args.workers) as workers:
-        for row in workers.imap_unordered(_train_grid_point, [(args.config, args.model, p) for p in points], chunksize=1):
+        for row in workers.imap_unordered(_train_grid_point, [(args.config, args.model, p) for p in todo], chunksize=1):
             rows.append(row)  # the table so far, after every point: a grid stopped early keeps its finished points
             table = pd.DataFrame(rows).sort_values(["batch_size", "learning_rate"])
             atomic_write_text(path, table.to_csv(index=False))
