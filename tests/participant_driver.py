@@ -164,7 +164,7 @@ class Participant:
                                       f"(viewBoxes {[s[s.find(b'viewBox'):s.find(b'viewBox') + 40] for s in shown]})")
 
     async def _state_preference(self, page) -> None:
-        from prefstudy.session.page import question
+        from prefstudy.session.page_text import question
 
         for k, (sub, value) in enumerate(zip(self.space.sub_preferences, self.space.value_indices[self.preference])):
             words = dict((i, w) for w, i in question(sub)[1])[int(value)]

@@ -86,8 +86,8 @@ session = open_session(study, {{"session": ""}}, tempfile.mkdtemp(), candidates=
                        choice=load_choice_model(users), assumed_beta=10.0, strategy="information_gain", episode=0, queries=10,
                        rng=np.random.default_rng(0))
 page = QueryPage(session, pool, preference_space(study), experimenter=True)
-page.agree(); page.start(); page._shown_at -= 1; page.click("left")
-assert len(session.session.answers) == 1 and len(bytes(page.left.value)) > 10_000
+page.agree(); page.start(); page.view.query.drawn_at -= 1; page.click("left")
+assert len(session.session.answers) == 1 and len(bytes(page.view.query.left.value)) > 10_000
 print(sorted(m for m in ("matplotlib", "matplotlib.pyplot", "torch") if m in sys.modules))
 """
     result = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=300,

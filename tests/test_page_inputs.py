@@ -240,7 +240,7 @@ def test_the_page_never_asks_a_pair_twice_whatever_the_learned_scores(tmp_path, 
                         tmp_path, np.random.default_rng(1), learned=lambda beta: learned)
     page.consent()
     for query in range(1, 11):
-        page.mark_shown()
+        page.mark_asked()
         assert page.answer(query, "AB"[query % 2])
     asked = [tuple(a["pair"]) for a in page.session.answers]
     assert len(asked) == 10 and len(set(asked)) == 10, asked

@@ -118,6 +118,7 @@ def test_storyboards_are_drawn_once_for_every_kernel_and_a_torn_file_is_drawn_ag
     not match its hash is drawn again, never shown; the predrawing covers every pair of the
     episode in both orders, the example and the reveal."""
     from prefstudy.session import drawings
+    from prefstudy.session.chooser import example_pair
     from prefstudy.session.drawings import (
         StoryboardCache,
         cached_storyboards,
@@ -126,7 +127,6 @@ def test_storyboards_are_drawn_once_for_every_kernel_and_a_torn_file_is_drawn_ag
         storyboards_svg,
     )
     from prefstudy.session.material import page_inputs
-    from prefstudy.session.page import example_pair
 
     tmp, _ = smoke_chain
     monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))
@@ -182,9 +182,9 @@ def _experimenter_page(tmp_path, predict, queries: int = 6):
 
 def _click(page, side: str = "left") -> float:
     """Click ``side`` as a participant who looked at the pair; the seconds the click took."""
-    from prefstudy.session.page import REPEAT_CLICK_S
+    from prefstudy.session.screens import REPEAT_CLICK_S
 
-    page._shown_at -= REPEAT_CLICK_S
+    page.view.query.drawn_at -= REPEAT_CLICK_S
     started = time.monotonic()
     page.click(side)
     return time.monotonic() - started
@@ -200,7 +200,7 @@ def _panel_error(page) -> str:
     """The learned model's line on the experimenter's panel ("" when it has none)."""
     import re
 
-    found = re.search(r"<span class='model-error'[^>]*>(.*?)</span>", page.panel.children[0].value)
+    found = re.search(r"<span class='model-error'[^>]*>(.*?)</span>", page.view.panel.children[0].value)
     return "" if found is None else found.group(1)
 
 
@@ -492,7 +492,7 @@ def test_the_url_selects_a_config_by_name_and_names_no_file(isolated, monkeypatc
     from urllib.parse import urlencode
 
     from prefstudy.session import material
-    from prefstudy.session.query import LINK_NOT_VALID, page_settings
+    from prefstudy.session.links import LINK_NOT_VALID, page_settings
 
     loaded = []
     monkeypatch.setattr(material, "load_config", lambda path: loaded.append(str(path)) or pytest.fail(f"loaded {path}"))
@@ -522,8 +522,9 @@ def test_a_visit_the_page_cannot_serve_shows_one_sentence_and_the_terminal_one_l
     from prefstudy.core.config import StudyConfig
     from prefstudy.data.users import ChoiceModel
     from prefstudy.evaluation.active import QueryPool
+    from prefstudy.session.links import CANNOT_CONTINUE, LINK_NOT_VALID, PageRefusal, page_settings
     from prefstudy.session.page import session_widgets
-    from prefstudy.session.query import CANNOT_CONTINUE, LINK_NOT_VALID, PageRefusal, open_session, page_settings
+    from prefstudy.session.query import open_session
 
     costs = np.random.default_rng(0).normal(size=(40, 27))
     arguments = {"candidates": QueryPool(np.array([[i, i + 1] for i in range(39)]), np.zeros(39, dtype=np.int64), costs),
@@ -593,7 +594,7 @@ def test_sessions_serve_dies_as_one_refuses_bad_links_and_its_leftovers_are_remo
 
     import psutil
 
-    from prefstudy.session.query import LINK_NOT_VALID
+    from prefstudy.session.links import LINK_NOT_VALID
     from prefstudy.session.serving import PAGE_FOLDER_PREFIX
 
     port = _free_port()

@@ -94,7 +94,7 @@ def inside_viewport(page, name) -> bool:
 
 def state_my_preference(page, space) -> None:
     """Answer the questions about the participant's own preference (PREFERENCE)."""
-    from prefstudy.session.page import question
+    from prefstudy.session.page_text import question
 
     for sub, value in zip(space.sub_preferences, space.value_indices[PREFERENCE]):
         words = dict((i, w) for w, i in question(sub)[1])[int(value)]

@@ -225,10 +225,10 @@ def test_the_pages_reveal_on_an_exactly_tied_posterior_is_the_guess_stage_06_sco
             page = QuerySession(StudyConfig(name="tied"), candidates, choice, None, "random", 0, 1, tmp_path,
                                 np.random.default_rng(next(seeds)))
         page.consent()
-        page.mark_shown()
+        page.mark_asked()
         assert page.answer(1, "A")
         page.state(0)
-        shown = page.reveal()
+        shown = page.reveal().preference
         saved = read_session(session_path(tmp_path, page.session.session_id))
         assert saved.revealed_preference == shown == session_guess(saved, costs, choice)
         assert shown in range(9)
@@ -358,7 +358,7 @@ def test_the_consent_text_is_the_studys_own_file_beside_its_config(tmp_path):
     import sys
 
     from prefstudy.core.errors import ConfigError
-    from prefstudy.session.page import CONSENT, consent_html
+    from prefstudy.session.page_text import CONSENT, consent_html
     from tests.conftest import ROOT
 
     config = tmp_path / "study.yaml"
@@ -398,7 +398,7 @@ def test_two_windows_on_one_session_keep_every_answer_of_the_one_that_goes_on(tm
     first = _query_session(tmp_path)
     first.consent()
     for q in range(1, 4):
-        first.mark_shown()
+        first.mark_asked()
         assert first.answer_side(q, "left")
     second = _query_session(tmp_path, resume=read_session(session_path(tmp_path, first.session.session_id)))
     assert second.step == "queries" and len(second.session.answers) == 3
@@ -407,7 +407,7 @@ def test_two_windows_on_one_session_keep_every_answer_of_the_one_that_goes_on(tm
     for q in range(5, 11):
         assert second.answer_side(q, "none")
     second.state(4)
-    assert second.reveal() == second.map_preference() == second.session.revealed_preference
+    assert second.reveal().preference == second.map_preference() == second.session.revealed_preference
     second.finish("yes")
     assert second.step == "finished"
     on_disk = read_session(session_path(tmp_path, first.session.session_id))
@@ -419,23 +419,48 @@ def test_two_windows_on_one_session_keep_every_answer_of_the_one_that_goes_on(tm
     assert read_session(session_path(tmp_path, first.session.session_id)).reveal_answer == "yes"  # never rewritten
 
 
-def test_asked_at_is_when_the_question_appeared_and_the_session_records_its_page(tmp_path):
+def test_asked_at_is_the_kernels_shown_at_and_clicked_at_the_browsers_and_the_session_records_its_page(tmp_path):
+    """``asked_at`` is the kernel's time of building the question; ``shown_at`` and ``clicked_at``
+    are what the browser reported for that question (its clock, in the file's one style); a
+    report on another question is dropped, and an answer the browser reported nothing for is
+    saved with both null."""
     import hashlib
     import time
 
+    from prefstudy.session.files import browser_time
     from prefstudy.session.query import page_version
 
     page = _query_session(tmp_path, mode="experimenter", consent_sha256=hashlib.sha256(b"consent").hexdigest())
     page.consent()
     time.sleep(0.05)
-    page.mark_shown()
-    shown = page.asked_at
+    page.mark_asked()
+    asked = page.asked_at
+    shown_ms = time.time() * 1000 + 1500.0  # the browser's clock need not be the kernel's
+    page.browser_reported(1, "shown", shown_ms)
+    page.browser_reported(2, "shown", shown_ms + 5)  # another question's report: dropped
+    page.browser_reported(1, "clicked", shown_ms + 2345.0)
     assert page.answer_side(1, "left")
+    page.mark_asked()
+    assert page.answer_side(2, "none")  # the browser never reported on question 2
     saved = read_session(session_path(tmp_path, page.session.session_id))
-    assert saved.answers[0]["asked_at"] == shown > saved.consented_at
+    first, second = saved.answers
+    assert first["asked_at"] == asked > saved.consented_at
+    assert (first["shown_at"], first["clicked_at"]) == (browser_time(shown_ms), browser_time(shown_ms + 2345.0))
+    assert first["shown_at"][10:] != asked[10:] and len(first["shown_at"]) == len(asked)  # the browser's time, one style
+    assert second["shown_at"] is None and second["clicked_at"] is None
     assert saved.mode == "experimenter" and saved.page_version == page_version()
     assert saved.consent_sha256 == hashlib.sha256(b"consent").hexdigest()
     assert set(saved.answers[0]["robot_map"]) == {"exact_posterior_map", "model", "model_map"}
+
+
+@pytest.mark.parametrize("key, value", [("shown_at", "yesterday"), ("clicked_at", 12.5), ("shown_at", "2026-12-13T09:00:00")])
+def test_a_browser_time_that_is_not_an_iso_time_with_its_zone_is_refused(tmp_path, key, value):
+    path = tmp_path / "20261213T000000-000000b1.json"
+    data = json.loads(session(path.stem, [((1, 2), "A")], False).to_json())
+    data["answers"][0][key] = value
+    path.write_text(json.dumps(data))
+    with pytest.raises(ArtifactError, match=rf"answers\[0\]\.{key}"):
+        read_session(path)
 
 
 class _Sketches:
@@ -460,6 +485,7 @@ def test_the_page_flow_without_a_browser(tmp_path):
     from prefstudy.core.config import StudyConfig
     from prefstudy.planning.preferences import preference_space
     from prefstudy.session import page as page_module
+    from prefstudy.session.screens import REPEAT_CLICK_S
 
     space = preference_space(StudyConfig(name="t"))  # the 27 preferences of _query_session's costs
     pool = SimpleNamespace(optimal=[list(range(space.size))])
@@ -467,37 +493,37 @@ def test_the_page_flow_without_a_browser(tmp_path):
     page = page_module.QueryPage(session, pool, space, drawings=_Sketches())
 
     def visible():
-        return [name for name, box in page.screens.items() if box.layout.display != "none"]
+        return [name for name, box in page.view.screens.items() if box.layout.display != "none"]
 
     assert visible() == ["consent"]
     page.agree()
-    assert visible() == ["instructions"] and b"Example A" in bytes(page.example[0].value)
+    assert visible() == ["instructions"] and b"Example A" in bytes(page.view.instructions.example[0].value)
     page.start()
     assert visible() == ["query"] and session.asked_at is not None
     page.click("left")
     assert len(session.session.answers) == 0  # within REPEAT_CLICK_S of the question appearing: a repeat
-    page._shown_at -= page_module.REPEAT_CLICK_S
+    page.view.query.drawn_at -= REPEAT_CLICK_S
     page.click("left")
-    assert len(session.session.answers) == 1 and "Question 2 of 10" in page.header.value
+    assert len(session.session.answers) == 1 and "Question 2 of 10" in page.view.query.header.value
     for _ in range(9):
-        page._shown_at -= page_module.REPEAT_CLICK_S
+        page.view.query.drawn_at -= REPEAT_CLICK_S
         page.click("none")
-    assert visible() == ["state"] and page.save_button.disabled
+    assert visible() == ["state"] and page.view.own.save_button.disabled
     page.save_state([None] * len(space.sub_preferences))
     assert session.session.stated_preference is None
-    for radio in page.radios:
-        assert page.save_button.disabled
+    for radio in page.view.own.radios:
+        assert page.view.own.save_button.disabled
         radio.value = radio.options[0][1]
-    assert not page.save_button.disabled  # enabled once every question is answered
+    assert not page.view.own.save_button.disabled  # enabled once every question is answered
     page.save_state([0] * len(space.sub_preferences))
-    assert visible() == ["reveal"] and f"data-preference='{session.map_preference()}'" in page.inferred.value
+    assert visible() == ["reveal"] and f"data-preference='{session.map_preference()}'" in page.view.reveal.inferred.value
     assert read_session(session_path(tmp_path, session.session.session_id)).revealed_preference == session.map_preference()
     other = page_module.QueryPage(_query_session(tmp_path, resume=read_session(session_path(tmp_path, session.session.session_id))),
                                   pool, space, drawings=_Sketches())
     other.finish("partly")
     page.finish("yes")  # the first window lost the session to the second, which finished it
     assert visible() == ["elsewhere"] and read_session(session_path(tmp_path, session.session.session_id)).reveal_answer == "partly"
-    assert "data-step='elsewhere'" in page.state.value
+    assert "data-step='elsewhere'" in page.view.state.value
 
 
 def scripted_session(data, config, preference: int, seed: int):
@@ -514,7 +540,7 @@ def scripted_session(data, config, preference: int, seed: int):
     page.consent()
     for query in range(1, config.dataset.queries + 1):
         a, b = page.current_pair()
-        page.mark_shown()
+        page.mark_asked()
         page.answer(query, ("A", "B", "none")[int(noise_free_choices(costs[[a], preference], costs[[b], preference], choice.tau)[0])])
     page.state(preference)
     page.reveal()
@@ -590,9 +616,10 @@ def test_stage_06_records_the_sessions_it_read_not_the_folder_at_its_finish(chai
 def test_the_page_material_is_read_once_per_kernel_with_the_example_drawn_ahead(smoke_chain, monkeypatch):
     """What notebook 09 reads before its visitor: one object per (config, β, episode) in a
     process, whose drawer has the instructions' example under way before any visitor asks."""
+    from prefstudy.session.chooser import example_pair
     from prefstudy.session.drawings import storyboards_svg
     from prefstudy.session.material import page_material
-    from prefstudy.session.page import EXAMPLE_TITLES, example_pair
+    from prefstudy.session.page_text import EXAMPLE_TITLES
 
     tmp, _ = smoke_chain
     monkeypatch.setenv("PREFSTUDY_DATA", str(tmp / "data"))

@@ -76,7 +76,8 @@ def _sessions(args: argparse.Namespace) -> None:
         out, counts = export_sessions(load_config(args.config), args.out, args.include_incomplete, args.include_experimenter)
         print(f"wrote {out}: " + ", ".join(f"{n} {what}" for what, n in counts.items()))
         return
-    from ..session.page import consent_html, write_participant_notebook
+    from ..session.page import write_participant_notebook
+    from ..session.page_text import consent_html
 
     if args.config is not None:  # a consent text that cannot be shown fails here, not in a participant's page
         load_config(args.config)

@@ -184,7 +184,7 @@ def cached_storyboards(pool, ids: tuple[int, ...], titles: tuple[str, ...], cach
 def page_storyboards(pool, candidates, episode: int, example: tuple[int, int] | None) -> list[tuple[tuple[int, ...], tuple[str, ...]]]:
     """Every (ids, titles) the page can show for ``episode``: each test pair in both orders as
     A and B, the instructions' example, and the reveal's plan for every preference."""
-    from .page import EXAMPLE_TITLES, REVEAL_TITLE
+    from .page_text import EXAMPLE_TITLES, REVEAL_TITLE
 
     shown = [((int(a), int(b)), ("A", "B")) for pair in candidates.pairs[candidates.episode == episode] for a, b in (pair, pair[::-1])]
     shown += [] if example is None else [(tuple(example), EXAMPLE_TITLES)]

@@ -13,17 +13,34 @@ File format (``"format": 2``; format 1 files still read, see :func:`read_session
      "queries_total": 10, "started_at": "ISO 8601", "consented_at": "..." | null,
      "complete": false, "stated_preference": null | int, "stated_at": "..." | null,
      "revealed_preference": null | int, "revealed_at": "..." | null,
+     "revealed_probability": null | float, "revealed_doubtful": null | bool,
+     "revealed_alternatives": null | [[p, probability], ...],
      "reveal_answer": null | "yes" | "partly" | "no", "finished_at": "..." | null,
      "answers": [{"query": 1, "pair": [a, b], "left": a | b, "answer": "A" | "B" | "none",
-                  "asked_at": "...", "answered_at": "...",
+                  "asked_at": "...", "shown_at": "..." | null, "clicked_at": "..." | null,
+                  "answered_at": "...",
                   "robot_map": {"exact_posterior_map": p, "model": "..." | null, "model_map": p | null}}]}
+
+Every time is ISO 8601 in UTC to the millisecond, as :func:`now` writes it
+(``2026-12-13T09:02:17.123+00:00``), whichever clock it comes from.
 
 - The answers are in trajectory terms: ``pair`` is the test pool's pair (its first trajectory
   is "A"), ``left`` the one shown on the left, so an analysis never needs the side.
-- ``asked_at`` is when the question appeared on the participant's screen.
+- The times of an answer come from two clocks. The kernel's: ``asked_at``, when the kernel
+  built the question (before the browser has it: on a busy server seconds before it is on
+  screen), and ``answered_at``, when the kernel saved the answer. The participant's browser's:
+  ``shown_at``, when both storyboards of the question had been drawn on the participant's
+  screen, and ``clicked_at``, when the answer button was clicked
+  (:mod:`prefstudy.session.browser_clock`). The decision time is ``clicked_at − shown_at``, one
+  clock; either is null when the browser did not report it (the answer is saved all the same).
+  Files written before the browser reported have neither key (read as null).
 - ``robot_map`` is what the robot would guess after that answer (never shown to the
   participant); ``revealed_preference`` is the guess the page revealed at the end, by
-  :func:`prefstudy.data.posterior.session_map`, the rule stage 06 scores.
+  :func:`prefstudy.data.posterior.session_map`, the rule stage 06 scores, with its posterior
+  probability ``revealed_probability``; ``revealed_doubtful`` is true when that probability
+  was below :data:`prefstudy.session.guess.DOUBT_BELOW` and the reveal said "I could not tell your
+  preference from your answers", listing ``revealed_alternatives`` (the most probable
+  preferences, the MAP first). Files of older pages have none of the three (read as null).
 - ``complete`` is true once every query is answered; ``stated_preference`` is asked before
   the reveal; ``finished_at`` is set by the end screen's Finish, after which no page writes the
   file again.
@@ -58,7 +75,21 @@ MODES = ("participant", "experimenter")
 
 
 def now() -> str:
+    """The kernel's time now, in the file's one style (ISO 8601, UTC, milliseconds)."""
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+def browser_time(epoch_ms: float) -> str:
+    """A time the participant's browser reported (``Date.now()``: ms since the epoch, its own
+    clock) in the file's one style, as :func:`now` writes."""
+    return datetime.fromtimestamp(float(epoch_ms) / 1000, timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _is_time(value) -> bool:
+    try:
+        return isinstance(value, str) and datetime.fromisoformat(value).tzinfo is not None
+    except ValueError:
+        return False
 
 
 class SessionElsewhere(ArtifactError):
@@ -92,6 +123,9 @@ class Session:
     revealed_preference: int | None = None
     revealed_at: str | None = None
     finished_at: str | None = None
+    revealed_probability: float | None = None
+    revealed_doubtful: bool | None = None
+    revealed_alternatives: list | None = None
 
     def to_json(self) -> str:
         return json.dumps({"format": SESSION_FORMAT, **dataclasses.asdict(self)}, indent=1)
@@ -234,6 +268,16 @@ def _field_problem(data: dict) -> str | None:
         value = data.get(key)
         if value is not None and (not _is_int(value) or value < 0):
             return f"key '{key}': {value!r} is not a preference id"
+    probability = data.get("revealed_probability")
+    if probability is not None and (isinstance(probability, bool) or not isinstance(probability, (int, float))
+                                    or not 0 <= probability <= 1):
+        return f"key 'revealed_probability': {probability!r} is not a probability in [0, 1] or null"
+    if data.get("revealed_doubtful") not in (None, True, False):
+        return f"key 'revealed_doubtful': {data['revealed_doubtful']!r} is not true, false or null"
+    alternatives = data.get("revealed_alternatives")
+    if alternatives is not None and not (isinstance(alternatives, list) and all(
+            isinstance(a, list) and len(a) == 2 and _is_int(a[0]) and a[0] >= 0 and isinstance(a[1], (int, float)) for a in alternatives)):
+        return "key 'revealed_alternatives': expected a list of [preference id, probability] or null"
     if data.get("reveal_answer") not in (None, *REVEAL_ANSWERS):
         return f"key 'reveal_answer': {data['reveal_answer']!r} is not one of {', '.join(REVEAL_ANSWERS)} or null"
     return None
@@ -251,6 +295,9 @@ def _answers_problem(data: dict) -> str | None:
             return f"key 'answers[{k}]': needs 'pair' [a, b] of trajectory ids (integers >= 0) and 'answer' A, B or none"
         if "left" in answer and answer["left"] not in pair:
             return f"key 'answers[{k}].left': {answer['left']!r} is not one of the pair {pair}"
+        for key in ("shown_at", "clicked_at"):
+            if answer.get(key) is not None and not _is_time(answer[key]):
+                return f"key 'answers[{k}].{key}': {answer[key]!r} is not an ISO 8601 time with its zone, nor null"
         if "query" in answer and answer["query"] != k + 1:
             return f"key 'answers[{k}].query': {answer['query']!r}, but it is answer {k + 1}"
         if tuple(sorted(pair)) in seen:

@@ -33,10 +33,11 @@ from ..evaluation.active import (
 )
 from ..planning.pool import TrajectoryPool, load_pool
 from ..planning.preferences import PreferenceSpace, preference_space
+from .chooser import example_pair
 from .drawings import Drawings, StoryboardCache
 from .model_process import ModelProcess, model_predictor
 from .model_server import SharedModel
-from .page import EXAMPLE_TITLES, consent_html, example_pair
+from .page_text import EXAMPLE_TITLES, consent_html
 from .query import learned_selection
 
 

@@ -1,314 +1,176 @@
 """The participants' page (ipywidgets, served by Voilà): the study's flow as an HRI study runs it.
 
 1. a welcome and consent screen;
-2. instructions, with an example pair and its legend;
+2. instructions, with an example pair and its legend, then "Start the questions";
 3. the queries, with no feedback: two storyboards side by side, the buttons "I prefer A",
-   "I prefer B" and "No preference" right under them, and "Loading the next question…" while
-   the next one is chosen;
+   "I prefer B" and "No preference" under them at one fixed place, and "Loading the next
+   question…" while the next one is chosen;
 4. the participant's own preference, in plain questions, each with "I don't mind", none chosen
    in advance, Save enabled only when every question is answered;
-5. only then the reveal: the inferred preference in words, the robot's plan for it, and one
-   optional question ("Is this how you would want it done?");
+5. only then the reveal: the inferred preference in words beside the robot's plan for it (or,
+   when the posterior does not single one out, "I could not tell your preference from your
+   answers" and the likeliest ones with their chances), and one optional question ("Is this how
+   you would want it done?");
 6. the end screen, also shown for a finished session's ``?session=`` link.
 
+The screens are :mod:`prefstudy.session.screens`, their words :mod:`prefstudy.session.page_text`.
 A second window on the same session, once the other has saved, shows "this session continues
 in another window" and writes nothing. A participant never sees the posterior, an id or a file
-path; ``?experimenter=1`` adds a side panel with the posterior's marginals, what chose the
-query, the answers with their times and the session file's path. The page's state is mirrored
-in a hidden ``<span class='page-state'>`` for the browser tests.
+path; ``?experimenter=1`` adds the experimenter's panel under the page
+(:mod:`prefstudy.session.panel`). The browser reports when each question's storyboards were on
+screen and when an answer was clicked (:mod:`prefstudy.session.browser_clock`). The page's state
+is mirrored in a hidden ``<span class='page-state'>`` for the browser tests.
 
 Every screen is built once and shown by its ``display``: the page's children never change, so a
-browser that renders a screen late (a busy machine) cannot leave it behind another.
+browser that renders a screen late (a busy machine) cannot leave it behind another. Whatever
+fails in the page shows the participant one sentence, and the terminal one line.
 """
 
 from __future__ import annotations
 
+import functools
 import html
 import json
 import os
 import sys
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from ..core.errors import ConfigError, PrefstudyError
 from ..data.users import beta_label
-from ..evaluation.active import LEARNED_MODEL, LEARNED_PREFIX
-from .drawings import Drawings, marginal_svg
-from .files import REVEAL_ANSWERS, session_path
-from .query import CANNOT_CONTINUE, PageRefusal, QuerySession
-
-REPEAT_CLICK_S = 0.25  # a click handled this soon after a new query was drawn repeats the previous one (a double click)
-
-CONSENT = """<h2>Which way should the robot set the table?</h2>
-<p>Thank you for taking part. A robot will set a table: it fetches a <b>bowl</b> from a drawer and an
-<b>apple</b> from the fridge and puts both on the table. It can do this in many ways. We will show
-you two ways at a time and ask which you prefer. There are no right or wrong answers, and it takes
-about five minutes.</p>
-<p>Your answers are saved without your name, under a random session number, and used only for
-research. You can stop at any time by closing this page.</p>"""
-
-INSTRUCTIONS = """<h2>How to read a robot's plan</h2>
-<p>Each plan is shown as a map of the kitchen from above, and the same steps in words beside it.
-On the map the robot's path is drawn as red arrows from its start; every action is a numbered dot
-in its colour (open, close, pick up, put). Each drawer and the fridge is filled by how it is left
-at the end (hatched: left open); a dashed outline means it was open before the robot started.
-The legend under each plan says the same.</p>
-<p>Below is an example of the two plans you will compare. Take your time with each pair, then
-choose the plan you prefer, or "No preference".</p>"""
+from .browser_clock import browser_clock, watch
+from .drawings import Drawings
+from .files import REVEAL_ANSWERS
+from .links import CANNOT_CONTINUE, PageRefusal
+from .model_process import one_line
+from .page_text import CONSENT, ELSEWHERE, EXAMPLE_TITLES, FINISHED, PAGE_FAILED, REVEAL_TITLE
+from .panel import ExperimenterPanel
+from .query import QuerySession
+from .screens import ConsentScreen, InstructionsScreen, OwnPreferenceScreen, QueryScreen, RevealScreen
 
 
-def consent_html(config: str | Path) -> str:
-    """The consent screen's text: the HTML file ``<config>.consent.html`` beside the study's
-    config (e.g. ``configs/default.consent.html``: the wording an ethics board approved), or
-    the built-in :data:`CONSENT` when there is none."""
-    path = Path(config).with_suffix(".consent.html")
-    if not path.is_file():
-        return CONSENT
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError(f"{path}: the consent text cannot be read ({error.__class__.__name__}); save it as UTF-8 HTML") from None
-    if not text.strip():
-        raise ConfigError(f"{path}: the consent text is empty; write it, or delete the file to use the built-in text")
-    return text
+class PageScreens:
+    """The page's widgets: every screen built once, the experimenter's panel, the browser clock.
+    ``actions`` is what the buttons call (the :class:`QueryPage`), each through :meth:`guarded`."""
+
+    def __init__(self, session: QuerySession, space, experimenter: bool, consent: str, drawings, actions) -> None:
+        import ipywidgets as w
+
+        self.state, self.message = w.HTML(), w.HTML()  # state: hidden, the page's state for tests
+        self.clock = browser_clock(lambda event, query, at: session.browser_reported(query, event, at))
+        self.consent = ConsentScreen(consent, actions.guarded(actions.agree))
+        self.instructions = InstructionsScreen(actions.guarded(actions.start))
+        self.query = QueryScreen(actions.guarded(actions.click))
+        self.own = OwnPreferenceScreen(space, actions.guarded(actions.save_state))
+        self.reveal = RevealScreen(actions.guarded(actions.finish))
+        self.screens = {"consent": self.consent.box, "instructions": self.instructions.box, "query": self.query.box,
+                        "state": self.own.box, "reveal": self.reveal.box, "finished": w.VBox([w.HTML(FINISHED)]),
+                        "elsewhere": w.VBox([w.HTML(ELSEWHERE)])}
+        self.panel = ExperimenterPanel(space, drawings, experimenter)
+        main = w.VBox([*self.screens.values(), self.message, self.state, self.clock], layout={"max_width": "1400px"})
+        self.widget = w.VBox([main, self.panel.box])
+
+    def display(self, screen: str, session_id: str, step: str, **extra) -> None:
+        """Show ``screen`` alone, and mirror the page's state (``step``, ``extra``) for the tests."""
+        for name, box in self.screens.items():
+            box.layout.display = "flex" if name == screen else "none"
+        attributes = " ".join(f"data-{k}='{html.escape(str(v))}'" for k, v in {"step": step, "session": session_id, **extra}.items())
+        self.state.value = f"<span class='page-state' hidden {attributes}></span>"
+
+    def show_message(self, error: str | None) -> None:
+        """The save error under the screen (nothing when there is none)."""
+        self.message.value = "" if not error else (
+            f"<p class='save-error' style='color:#b03a2e;font-weight:bold'>Your answer could not be saved: "
+            f"{html.escape(error)}. Please tell the experimenter.</p>")
 
 
-# Plain questions for the sub-preferences the study knows; any other is asked by its name.
-QUESTIONS = {
-    "receptacle_final_state": ("When the robot has finished, should the drawers and the fridge be…",
-                               {"closed": "closed", "open": "left open"}),
-    "receptacles_operated": ("Should the robot open and close…",
-                             {"fewer": "as few drawers as it can", "more": "more drawers, if that suits it"}),
-    "subtask_order": ("What should the robot put on the table first?",
-                      {"bowl_first": "the bowl", "fruit_first": "the apple"}),
-}
-NO_PREFERENCE_VALUES = ("no_preference", "none", "either")
-
-
-def question(sub) -> tuple[str, list[tuple[str, int]]]:
-    """The plain question for one sub-preference and its options (words, value index), with
-    "I don't mind" for the value that expresses no preference."""
-    text, words = QUESTIONS.get(sub.name, (f"{sub.name.replace('_', ' ').capitalize()}: which do you prefer?", {}))
-    options = [("I don't mind" if v in NO_PREFERENCE_VALUES else words.get(v, v.replace("_", " ")), i)
-               for i, v in enumerate(sub.values)]
-    return text, options
-
-
-def preference_words(space, preference: int) -> str:
-    """A preference as sentences a participant reads."""
-    parts = []
-    for sub, value in zip(space.sub_preferences, space.value_indices[preference]):
-        text, options = question(sub)
-        parts.append(f"{html.escape(text)} <b>{html.escape(dict((i, w) for w, i in options)[int(value)])}</b>")
-    return "<br>".join(parts)
-
-
-ELSEWHERE = ("<h2>This session continues in another window</h2><p>Your answers so far are saved. Please go on in the "
-             "other window or tab where this session is open, and close this one.</p>")
-FINISHED = "<h3 class='finished'>Thank you! You can close this page now.</h3>"
-SCREENS = ("consent", "instructions", "query", "state", "reveal", "finished", "elsewhere")
-BIG_BUTTON = {"width": "220px", "height": "46px"}
-PICTURE = {"width": "49.5%", "height": "auto"}
-EXAMPLE_TITLES = ("Example A", "Example B")
-REVEAL_TITLE = "The robot's plan for you"
-
-
-def example_pair(candidates, episode: int) -> tuple[int, int] | None:
-    """The instructions' example: the last test pair of ``episode`` (None when it has none)."""
-    ids = np.flatnonzero(candidates.episode == episode)
-    return None if not len(ids) else (int(candidates.pairs[ids[-1]][0]), int(candidates.pairs[ids[-1]][1]))
-
-
-class QueryPage:
-    """The page for one :class:`QuerySession` (see the module's docstring): one method per screen
-    and one per action, so that its flow runs without a browser.
+class PageFlow:
+    """Which screen the page shows, and with what (one method per step): the part of
+    :class:`QueryPage` that follows the session; its subclass adds what a participant does.
 
     Args:
-        session: the participant's session.
-        pool: the trajectory pool (its storyboards). space: the preference space.
-        experimenter: show the experimenter's side panel.
-        consent: the consent screen's HTML (:func:`consent_html`).
+        session: the participant's session. pool: the trajectory pool (its storyboards).
+        space: the preference space. experimenter: show the experimenter's panel.
+        consent: the consent screen's HTML (:func:`~prefstudy.session.page_text.consent_html`).
         drawings: what draws the storyboards (default :class:`prefstudy.session.drawings.Drawings`).
     """
 
     def __init__(self, session: QuerySession, pool, space, experimenter: bool = False, consent: str = CONSENT,
                  drawings=None) -> None:
-        import ipywidgets as w
-
-        self.session, self.pool, self.space, self.experimenter = session, pool, space, experimenter
+        self.session, self.pool, self.space = session, pool, space
         self.drawings = drawings if drawings is not None else Drawings(pool)
         self.example_pair = tuple(int(t) for t in session.pairs[-1])  # example_pair() of the participant's episode
-        self._shown_at = 0.0
-        self.state = w.HTML()  # hidden: the page's state for tests
-        self.message = w.HTML()
-        self.screens = {name: w.VBox(layout={"display": "none"}) for name in SCREENS}
-        self._build_consent(w, consent)
-        self._build_instructions(w)
-        self._build_query(w)
-        self._build_state(w)
-        self._build_reveal(w)
-        self.screens["finished"].children = (w.HTML(FINISHED),)
-        self.screens["elsewhere"].children = (w.HTML(ELSEWHERE),)
-        self.panel = w.VBox(layout={"display": "flex" if experimenter else "none", "width": "340px",
-                                    "min_width": "340px", "margin": "0 0 0 12px"})
-        main = w.VBox([*self.screens.values(), self.message, self.state], layout={"flex": "1 1 auto", "max_width": "1400px"})
-        self.widget = w.HBox([main, self.panel], layout={"align_items": "flex-start"})
+        self.view = PageScreens(session, space, experimenter, consent, self.drawings, self)
+        self.widget, self.failed = self.view.widget, False
         self.show(session.step)
-
-    # -- building the screens (once) ------------------------------------------------------
-
-    def _build_consent(self, w, consent: str) -> None:
-        agree = w.Button(description="I agree, start", layout=BIG_BUTTON)
-        agree.on_click(lambda _button: self.agree())
-        self.screens["consent"].children = (w.HTML(consent), agree)
-
-    def _build_instructions(self, w) -> None:
-        self.example = (w.Image(format="svg+xml", layout=PICTURE), w.Image(format="svg+xml", layout=PICTURE))
-        start = w.Button(description="Start the questions", layout=BIG_BUTTON)
-        start.on_click(lambda _button: self.start())
-        self.screens["instructions"].children = (w.HTML(INSTRUCTIONS), start, w.HBox(list(self.example)))
-
-    def _build_query(self, w) -> None:
-        self.left, self.right = w.Image(format="svg+xml", layout=PICTURE), w.Image(format="svg+xml", layout=PICTURE)
-        self.header, self.status = w.HTML(), w.HTML()
-        self.buttons = {side: w.Button(description=label, layout={"width": "32%", "height": "46px"})
-                        for side, label in zip(("left", "right", "none"), ("I prefer A", "I prefer B", "No preference"))}
-        for side, button in self.buttons.items():
-            button.style.button_color = {"left": "#d6eaf8", "right": "#fdebd0", "none": "#eeeeee"}[side]
-            button.style.font_weight = "bold"
-            button.on_click(lambda _button, side=side: self.click(side))
-        self.screens["query"].children = (self.header, w.HBox([self.left, self.right], layout={"justify_content": "space-between"}),
-                                          w.HBox(list(self.buttons.values()), layout={"justify_content": "space-between"}),
-                                          self.status)
-
-    def _build_state(self, w) -> None:
-        rows = [w.HTML("<h2>Now, what do <i>you</i> prefer?</h2><p>Please answer every question; then save. "
-                       "After that, the robot will tell you what it inferred from your answers.</p>")]
-        self.radios = []
-        for sub in self.space.sub_preferences:
-            text, options = question(sub)
-            radio = w.RadioButtons(options=options, value=None, layout={"width": "auto"})
-            radio.observe(lambda _change: self._enable_save(), names="value")
-            self.radios.append(radio)
-            rows += [w.HTML(f"<p style='margin-bottom:0'><b>{html.escape(text)}</b></p>"), radio]
-        self.save_button = w.Button(description="Save my answers", disabled=True, layout=BIG_BUTTON)
-        self.save_button.on_click(lambda _button: self.save_state([r.value for r in self.radios]))
-        self.screens["state"].children = (*rows, self.save_button)
-
-    def _build_reveal(self, w) -> None:
-        self.inferred = w.HTML()
-        self.plan = w.Image(format="svg+xml", layout={"width": "46%"})  # the optional question and Finish stay in view at 1366x768
-        self.verdict = w.RadioButtons(options=[("Yes", "yes"), ("Partly", "partly"), ("No", "no")], value=None)
-        self.finish_button = w.Button(description="Finish", layout=BIG_BUTTON)
-        self.finish_button.on_click(lambda _button: self.finish(self.verdict.value))
-        self.screens["reveal"].children = (self.inferred, self.plan, w.HTML("<p><b>Is this how you would want it done?</b> (optional)</p>"),
-                                           self.verdict, self.finish_button)
-
-    # -- showing a screen ------------------------------------------------------------------
 
     def show(self, step: str) -> None:
         """Show the screen of ``step`` (a :attr:`QuerySession.step`, or ``elsewhere``)."""
         step = "elsewhere" if self.session.elsewhere else step
-        {"consent": self._show_consent, "instructions": self._show_instructions, "queries": self._show_query,
-         "state": self._show_state, "reveal": self._show_reveal, "finished": self._show_finished,
-         "elsewhere": self._show_elsewhere}[step]()
-        self._render_message()
-        self._render_panel()
+        getattr(self, f"_show_{step}")()
+        self.view.show_message(self.session.error)
+        self.view.panel.render(self.session)
 
-    def _display(self, screen: str, step: str, **extra) -> None:
-        for name, box in self.screens.items():
-            box.layout.display = "flex" if name == screen else "none"
-        attributes = " ".join(f"data-{k}='{html.escape(str(v))}'" for k, v in
-                              {"step": step, "session": self.session.session.session_id, **extra}.items())
-        self.state.value = f"<span class='page-state' hidden {attributes}></span>"
+    def _display(self, screen: str, step: str | None = None, **extra) -> None:
+        self.view.display(screen, self.session.session.session_id, step or screen, **extra)
 
     def _show_consent(self) -> None:
-        self._display("consent", "consent")
+        self._display("consent")
         self.drawings.prepare(self.example_pair, EXAMPLE_TITLES)  # drawn while the participant reads (or already)
         self.drawings.prepare(self.session.current_sides(), ("A", "B"))
 
     def _show_instructions(self) -> None:
-        self.example[0].value, self.example[1].value = self.drawings.storyboards(self.example_pair, EXAMPLE_TITLES)
-        self._display("instructions", "instructions")
+        self.view.instructions.show(self.drawings.storyboards(self.example_pair, EXAMPLE_TITLES))
+        self._display("instructions")
 
-    def _show_query(self) -> None:
-        session = self.session
-        number = len(session.session.answers) + 1
+    def _show_queries(self) -> None:
+        session, number = self.session, len(self.session.session.answers) + 1
         first, second = session.current_sides()
-        self.left.value, self.right.value = self.drawings.storyboards((first, second), ("A", "B"))
-        self.header.value = (f"<div style='display:flex;justify-content:space-between;align-items:baseline'>"
-                             f"<b style='font-size:1.2em'>Which way of setting the table do you prefer?</b>"
-                             f"<span>Question {number} of {session.session.queries_total}</span></div>")
-        self.status.value = ""
-        for button in self.buttons.values():
-            button.disabled = False
-        self._display("query", "query", query=number, left=first, right=second)
-        session.mark_shown()
-        self._shown_at = time.monotonic()
+        self.view.query.show(self.drawings.storyboards((first, second), ("A", "B")), number, session.session.queries_total)
+        self._display("query", query=number, left=first, right=second)
+        session.mark_asked()
+        watch(self.view.clock, number)
 
     def _show_state(self) -> None:
-        self._display("state", "state")
-        best = self.session.map_preference()
-        self.drawings.prepare((self.pool.optimal[self.session.session.episode][best],), (REVEAL_TITLE,))
+        self._display("state")
+        self.drawings.prepare((self._plan(self.session.map_preference()),), (REVEAL_TITLE,))
+
+    def _plan(self, preference: int) -> int:
+        return self.pool.optimal[self.session.session.episode][preference]
 
     def _show_reveal(self) -> None:
-        best = self.session.reveal()
+        guess = self.session.reveal()
         if self.session.elsewhere:
             return self._show_elsewhere()
-        self.plan.value = self.drawings.storyboards((self.pool.optimal[self.session.session.episode][best],),
-                                                    (REVEAL_TITLE,))[0]
-        self.inferred.value = (f"<h2>What the robot inferred from your answers</h2><p data-preference='{best}'>"
-                               f"{preference_words(self.space, best)}</p>")
-        self._display("reveal", "reveal", preference=best)
+        self.view.reveal.show(self.space, guess, self.drawings.storyboards((self._plan(guess.preference),), (REVEAL_TITLE,))[0])
+        self._display("reveal", preference=guess.preference, doubtful=str(guess.doubtful).lower())
 
     def _show_finished(self) -> None:
-        self._display("finished", "finished")
+        self._display("finished")
 
     def _show_elsewhere(self) -> None:
-        self._display("elsewhere", "elsewhere")
+        self._display("elsewhere")
 
-    def _render_message(self) -> None:
-        error = self.session.error
-        self.message.value = "" if not error else (
-            f"<p class='save-error' style='color:#b03a2e;font-weight:bold'>Your answer could not be saved: "
-            f"{html.escape(error)}. Please tell the experimenter.</p>")
 
-    def _render_panel(self) -> None:
-        """The experimenter's side panel: the session, what chose the query, the marginals and
-        the answers so far with their times."""
-        if not self.experimenter:
-            return
-        import ipywidgets as w
+class QueryPage(PageFlow):
+    """The page for one :class:`QuerySession` (see the module's docstring; arguments as
+    :class:`PageFlow`'s): one method per action, so that its flow runs without a browser."""
 
-        from ..data.posterior import marginals
-
-        session = self.session
-        record = session.session
-        heads = [h[0] for h in marginals(session.posterior[None, :], self.space.value_indices, self.space.head_sizes)]
-        chart = self.drawings.figure(lambda: marginal_svg(heads, self.space, session.model_marginals))
-        beta = "noise-free" if session.assumed_beta is None else f"β = {session.assumed_beta:g}"
-        chooser = "random" if session.strategy == "random" else (
-            f"{session.strategy.removeprefix(LEARNED_PREFIX).replace('_', ' ')} on the learned posterior "
-            f"({LEARNED_MODEL.format(beta_label(session.assumed_beta))})" if session.strategy.startswith(LEARNED_PREFIX)
-            else f"{session.strategy.replace('_', ' ')} on the exact posterior ({beta})")
-        pair = "" if session.done else "<br>A: trajectory {} · B: trajectory {} · left: {}".format(*session.current_pair(),
-                                                                                                  session.current_sides()[0])
-        history = "".join(f"<tr><td>{a['query']}</td><td>{a['pair'][0]}/{a['pair'][1]}</td><td>{a['answer']}</td>"
-                          f"<td>{html.escape(a['answered_at'][11:19])}</td></tr>" for a in record.answers)
-        path = session_path(session.folder, record.session_id)
-        model_problem = "" if not session.model_error else (
-            f"<br><span class='model-error' style='color:#b03a2e'>learned model: {html.escape(session.model_error)}</span>")
-        self.panel.children = (
-            w.HTML(f"<div style='line-height:1.35'><h4 style='margin:0 0 4px 0'>Experimenter</h4><div class='experimenter' "
-                   f"style='font-size:0.85em;overflow-wrap:anywhere'>session {record.session_id} ({record.mode})<br>"
-                   f"query chosen by: {chooser}{pair}<br>file: {html.escape(str(path))}{model_problem}</div></div>"),
-            w.Image(value=chart, format="svg+xml", layout={"width": "100%"}),
-            w.HTML(f"<table class='answers' style='font-size:0.8em;line-height:1.3'><tr><th>#</th><th>A/B</th><th>answer</th>"
-                   f"<th>at (UTC)</th></tr>{history}</table>"))
-
-    # -- what a participant does -----------------------------------------------------------
+    def guarded(self, action: Callable) -> Callable:
+        """``action`` as a button calls it: whatever it raises, the participant reads one sentence
+        (:data:`~prefstudy.session.page_text.PAGE_FAILED`) and the terminal gets one line."""
+        @functools.wraps(action)
+        def run(*args) -> None:
+            try:
+                action(*args)
+            except Exception as error:  # noqa: BLE001 - a participant never reads a traceback
+                self.failed = True
+                tell_terminal(f"query page failed (session {self.session.session.session_id}, {action.__name__}): {one_line(error)}")
+                self.view.display("none", self.session.session.session_id, "failed")
+                self.view.message.value = f"<h3 class='page-failed'>{html.escape(PAGE_FAILED)}</h3>"
+        return run
 
     def agree(self) -> None:
         """"I agree, start"."""
@@ -321,18 +183,11 @@ class QueryPage:
 
     def click(self, side: str) -> None:
         """An answer button: ``left`` ("I prefer A"), ``right`` or ``none``."""
-        # The kernel handles clicks one after another: a double click's second click arrives
-        # right after the first one's new query is drawn, before anyone could have seen it.
-        if time.monotonic() - self._shown_at < REPEAT_CLICK_S or self.session.step != "queries":
+        if self.view.query.is_repeat() or self.session.step != "queries":
             return
-        for button in self.buttons.values():
-            button.disabled = True
-        self.status.value = "<p class='waiting' style='font-size:1.1em'><i>Loading the next question…</i></p>"
+        self.view.query.wait()
         self.session.answer_side(len(self.session.session.answers) + 1, side)
         self.show(self.session.step)
-
-    def _enable_save(self) -> None:
-        self.save_button.disabled = any(r.value is None for r in self.radios)
 
     def save_state(self, values: list[int | None]) -> None:
         """"Save my answers": the participant's own preference, one value index per sub-preference."""
@@ -346,22 +201,56 @@ class QueryPage:
         if self.session.step != "reveal":
             return
         self.session.finish(answer if answer in REVEAL_ANSWERS else None)
-        self.finish_button.disabled = True
+        self.view.reveal.finish_button.disabled = True
         self.show(self.session.step)
-
 
 def session_widgets(session: QuerySession | PageRefusal, material, experimenter: bool = False):
     """The page's widget for ``session`` (:class:`QueryPage`) on a
-    :class:`~prefstudy.session.material.PageMaterial`, for notebook 09; for a visit the page
-    does not serve (a :class:`~prefstudy.session.query.PageRefusal`, or a page that cannot be
-    built), its one sentence, with its one line on the experimenter's terminal."""
+    :class:`~prefstudy.session.material.PageMaterial`; for a visit the page does not serve (a
+    :class:`~prefstudy.session.links.PageRefusal`, or a page that cannot be built), its one
+    sentence, with its one line on the experimenter's terminal."""
     if isinstance(session, QuerySession):
         try:
             return QueryPage(session, material.pool, material.space, experimenter, material.consent, material.drawings).widget
         except PrefstudyError as error:
             session = PageRefusal(CANNOT_CONTINUE.format("the page cannot be shown"), str(error))
+        except Exception as error:  # noqa: BLE001 - a participant never reads a traceback
+            session = PageRefusal(PAGE_FAILED, f"the page could not be built: {one_line(error)}")
     tell_terminal(f"query page refused a visit: {session.terminal}")
     return refusal_widget(session)
+
+
+def participants_page(config: str, session: str, assumed_beta: str, strategy: str, episode: int, seed: int):
+    """Notebook 09's page, from its parameters (the experimenter's) and the visitor's URL: the
+    material read ahead (a pre-started kernel has it before its visitor comes), the visitor's
+    session opened, and its widget (:func:`session_widgets`). It never raises: a visit it cannot
+    serve, whatever the reason, shows one sentence and writes one line on the terminal, never
+    Voilà's "There was an error when executing cell".
+
+    Args:
+        config: the notebook's study (a URL's ``?config=`` may name another). session: the
+            notebook's session id (a URL's ``?session=`` replaces it). assumed_beta: the β label.
+        strategy: what chooses the queries. episode: the participants' episode.
+        seed: the seed of the session ids (-1: fresh entropy, the page's default).
+    """
+    from .links import page_settings
+    from .material import page_material, page_material_ahead
+    from .query import open_session
+
+    try:
+        page_material_ahead(config, assumed_beta, episode)
+        settings = page_settings(config, session)  # a pre-started kernel waits here for its visitor
+        material = page_material(settings["config"], assumed_beta, episode)
+        visit = open_session(material.study, settings, material.sessions, strategy=strategy, episode=episode,
+                             queries=material.study.dataset.queries, rng=np.random.default_rng(None if seed < 0 else seed),
+                             **material.session_arguments())
+        return session_widgets(visit, material, experimenter=settings["experimenter"])
+    except PrefstudyError as error:
+        refusal = PageRefusal(CANNOT_CONTINUE.format("the page is not set up for it"), str(error))
+    except Exception as error:  # noqa: BLE001 - a participant never reads a traceback
+        refusal = PageRefusal(PAGE_FAILED, f"the page failed: {one_line(error)}")
+    tell_terminal(f"query page refused a visit: {refusal.terminal}")
+    return refusal_widget(refusal)
 
 
 def refusal_widget(refusal: PageRefusal):

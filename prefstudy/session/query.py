@@ -1,133 +1,33 @@
 """The logic of a query session with a person: which pair next, on which side, the posterior,
-saving after every answer. It never draws (:mod:`prefstudy.session.page` does).
+the guess, saving after every answer. It never draws (:mod:`prefstudy.session.page` does).
 
-The URL's query string selects, it never names a file: ``?session=<id>`` resumes a saved
-session (its answers are kept; the next query is the first unanswered one), no ``session``
-starts a new one, ``?config=X`` reads another run's artifacts (``X`` the name of a config of
-this repository, ``configs/X.yaml``, which may also be written so; its stages 02, 03 and 05
-must have run), ``?experimenter=1`` shows the experimenter's panel and marks a new session
-``mode: experimenter`` (excluded from scoring and export). A visit the page cannot serve (a
-link that selects nothing here, a session that cannot be read or continued) is a
-:class:`PageRefusal`: one sentence for the visitor, one line for the experimenter's terminal.
+A :class:`QuerySession` is its file (:class:`~prefstudy.session.record.SessionRecord`) and its
+decisions (:class:`~prefstudy.session.chooser.QueryChooser`); what the visit's URL selects is
+:mod:`prefstudy.session.links`'s.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
-import os
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import parse_qs
 
 import numpy as np
 
-from ..core.artifacts import PROJECT_ROOT
 from ..core.errors import ArtifactError, PrefstudyError
-from ..data.posterior import entropy, posterior_from_log, sequence_log_posterior, session_map
+from ..data.posterior import posterior_from_log, session_map
 from ..data.users import ChoiceModel
-from ..evaluation.active import LEARNED_PREFIX, SESSION_STRATEGIES, QueryPool, best_available, scores
-from .files import (
-    ANSWER_CODES,
-    Session,
-    SessionElsewhere,
-    new_session_id,
-    now,
-    read_session,
-    save_session,
-    session_path,
-)
+from ..evaluation.active import QueryPool
+from .chooser import QueryChooser, left_is_a
+from .files import ANSWER_CODES, Session, browser_time, new_session_id, now, read_session, session_path
+from .guess import RevealGuess, reveal_guess
+from .links import CANNOT_CONTINUE, LINK_NOT_VALID, PageRefusal
 from .model_process import one_line
+from .record import SessionRecord
 from .study import study_sha256
 
 SIDES = ("left", "right", "none")  # what a participant clicks: "I prefer A" (left), "I prefer B" (right), "No preference"
-
-
-LINK_NOT_VALID = "This link is not valid: please ask the experimenter for a new one."
-CANNOT_CONTINUE = "This session cannot continue: {}. Please tell the experimenter."
-
-
-@dataclass(frozen=True)
-class PageRefusal:
-    """A visit the page does not serve.
-
-    Attributes:
-        visitor: the one sentence the visitor reads (no path, no id, no traceback).
-        terminal: the one line for the experimenter's terminal: the URL's key or the file, and the fix.
-    """
-
-    visitor: str
-    terminal: str
-
-
-def config_names(root: Path = PROJECT_ROOT) -> tuple[str, ...]:
-    """The studies a URL may select with ``?config=``: the names of ``configs/*.yaml`` under ``root``."""
-    return tuple(sorted(path.stem for path in (Path(root) / "configs").glob("*.yaml")))
-
-
-def url_config(value: str, default: str, root: Path = PROJECT_ROOT) -> str | None:
-    """The config file that a URL's ``?config=`` value selects, or None when it selects none.
-
-    Args:
-        value: a config's name (``smoke``), or ``configs/<name>.yaml``; nothing else.
-        default: the notebook's own config (relative to ``root``), returned as it is when
-            ``value`` selects that file (its page material is read ahead under that key).
-        root: the project's root, whose ``configs/`` holds the configs.
-    """
-    name = value.removeprefix("configs/").removesuffix(".yaml")
-    if name not in config_names(root) or value not in (name, f"configs/{name}.yaml"):
-        return None
-    path = Path(root) / "configs" / f"{name}.yaml"
-    return default if (Path(root) / default).resolve() == path.resolve() else str(path)
-
-
-def url_selection(query: dict[str, list[str]], config: str) -> tuple[str, PageRefusal | None]:
-    """The config file that the URL's parsed ``query`` selects (``config``, the notebook's own,
-    when it names none), and why the URL selects nothing this page serves, or None."""
-    chosen = config
-    if "config" in query:
-        value = query["config"][0]
-        chosen = url_config(value, config)
-        if chosen is None:
-            examples = ", ".join(n for n in ("default", "smoke") if n in config_names()) or "default"
-            return config, PageRefusal(LINK_NOT_VALID, f"page URL: key 'config': {value[:80]!r} is not a config name; give a "
-                                                       f"name of configs/ (e.g. {examples}), or leave config out for the page's own")
-    if query.get("session", [""])[0]:  # ?session= with no id starts a new session, as no key does
-        try:
-            session_path(Path("."), query["session"][0])
-        except ArtifactError as error:
-            return chosen, PageRefusal(LINK_NOT_VALID, f"page URL: key 'session': {str(error)[:200]}; give the id of a saved session")
-    if chosen != config:  # another study than the notebook's: it must have run here
-        from .material import page_inputs
-
-        try:
-            page_inputs(chosen)
-        except PrefstudyError as error:
-            return chosen, PageRefusal(LINK_NOT_VALID, f"page URL: key 'config': {error}")
-    return chosen, None
-
-
-def page_settings(config: str, session: str) -> dict:
-    """The notebook's parameters, overridden by the served page's URL query string (Voilà puts
-    it in the kernel's ``QUERY_STRING``): ``config`` (the study's config file), ``session``,
-    ``experimenter``, and ``refusal``: None, or the :class:`PageRefusal` of a URL that selects
-    nothing the page serves (a config that is not a name of ``configs/`` or has not run, a
-    session id that is not one), with ``config`` then the notebook's own and no session.
-
-    In a kernel Voilà pre-started (``--preheat_kernel``, ``make session``'s pool), this is where it
-    waits for its visitor: everything before (the interpreter, the imports, notebook 09's
-    :func:`~prefstudy.session.material.page_material`) is done ahead."""
-    try:
-        from voila.utils import wait_for_request
-    except ImportError:  # outside Voilà's environment (a test, a terminal)
-        pass
-    else:
-        wait_for_request()  # returns at once unless the kernel was pre-started
-    query = parse_qs(os.environ.get("QUERY_STRING", ""), keep_blank_values=True)
-    chosen, refusal = url_selection(query, config)
-    return {"config": chosen if refusal is None else config, "session": "" if refusal else query.get("session", [session])[0],
-            "experimenter": query.get("experimenter", [""])[0] in ("1", "true", "yes"), "refusal": refusal}
 
 
 @functools.cache
@@ -145,70 +45,71 @@ def page_version() -> str:
     return f"{__version__}+{digest.hexdigest()[:12]}"
 
 
-class QuerySession:
-    """One participant's session over the test split's pairs of one episode.
+class SessionQuestions(SessionRecord):
+    """The questions of a session: those asked, the current one, its sides and its times.
 
     Args:
-        candidates: the test split's pairs (:func:`prefstudy.evaluation.active.test_query_pool`).
-        choice: the choice model whose likelihood the posterior uses, at ``assumed_beta``.
-        predict: optionally ``f(queries (1, l, 2), choices (1, l)) -> (name, marginals, preference id)``,
-            a learned model's prediction shown beside the exact posterior (:func:`~prefstudy.session.model_process.model_predictor`).
-        learned: ``f(assumed beta) -> (Q, |P|, 3)``, the learned posterior's answer probabilities
-            of every candidate (:func:`learned_selection`): needed by a ``learned_`` strategy,
-            which chooses the next query on the learned posterior; called only for one.
-        resume: a saved session to continue, or None for a new one.
-        mode: ``participant`` or ``experimenter``, recorded in a new session.
-        consent_sha256: SHA-256 of the consent text shown, recorded in a new session.
+        session: the session file's content. folder: its sessions folder.
+        chooser: what chooses the pairs (:class:`~prefstudy.session.chooser.QueryChooser`).
+        rng: draws the ``random`` strategy's pairs.
     """
 
-    def __init__(self, config, candidates: QueryPool, choice: ChoiceModel, assumed_beta: float | None, strategy: str,
-                 episode: int, queries: int, folder: Path, rng: np.random.Generator, predict=None,
-                 resume: Session | None = None, mode: str = "participant", consent_sha256: str | None = None,
-                 learned: Callable[[float | None], np.ndarray] | None = None) -> None:
-        from .. import __version__
+    def __init__(self, session: Session, folder: Path, chooser: QueryChooser, rng: np.random.Generator) -> None:
+        super().__init__(session, folder)
+        self.chooser, self.rng, self.pairs = chooser, rng, chooser.pairs
+        self.asked: list[int] = [self._index_of(k, a["pair"]) for k, a in enumerate(session.answers)]
+        self.current = None if self.done else chooser.next(self.asked, self.choices(), rng)
+        self.asked_at: str | None = None  # when the kernel built the current question
+        self.browser: dict[str, str] = {}  # the browser's shown_at / clicked_at of the current question
 
-        self.folder, self.rng, self.predict = Path(folder), rng, predict
-        where = session_path(self.folder, resume.session_id) if resume is not None else None
-        strategy = strategy if resume is None else resume.strategy  # a resumed session keeps its own settings
-        if strategy not in SESSION_STRATEGIES:
-            raise PrefstudyError(f"{where or 'notebook 09'}: key 'strategy': {strategy!r}; use one of {', '.join(SESSION_STRATEGIES)}")
-        if strategy.startswith(LEARNED_PREFIX) and learned is None:
-            raise PrefstudyError(f"{where or 'notebook 09'}: key 'strategy': {strategy!r} needs the learned posterior, "
-                                 "and this study has none (notebook 07's learned_likelihood.npz)")
-        self.strategy = strategy
-        self.assumed_beta = assumed_beta if resume is None else resume.assumed_beta
-        episode = episode if resume is None else resume.episode
-        self.pair_ids = np.flatnonzero(candidates.episode == episode)
-        if not len(self.pair_ids):
-            raise PrefstudyError(f"{where or 'notebook 09'}: key 'episode': {episode} has no test pairs in this study")
-        total = queries if resume is None else resume.queries_total
-        if len(self.pair_ids) < total:  # a pair is never asked twice
-            raise PrefstudyError(f"{where or 'notebook 09'}: key 'queries_total': episode {episode} has "
-                                 f"{len(self.pair_ids)} test pairs, fewer than {total} queries")
-        self.pairs = candidates.pairs[self.pair_ids]
-        self.likelihood = candidates.likelihood(choice, self.assumed_beta)[self.pair_ids]  # (C, |P|, 3)
-        # what chooses the next query: the exact posterior's likelihood, or the learned one's
-        self.selection = learned(self.assumed_beta)[self.pair_ids] if strategy.startswith(LEARNED_PREFIX) else self.likelihood
-        self.selection_entropy = entropy(self.selection)  # (C, |P|), for information gain
-        self.session = resume or Session(new_session_id(rng), config.name, study_sha256(config), __version__,
-                                         assumed_beta, strategy, int(episode), queries, now(), mode=mode,
-                                         page_version=page_version(), consent_sha256=consent_sha256)
-        self.asked: list[int] = [self._index_of(k, answer["pair"]) for k, answer in enumerate(self.session.answers)]
-        self.error: str | None = None
-        self.elsewhere = False  # another window saved this session since this one read it
-        self.model_marginals: list[np.ndarray] | None = None
-        self.model_error: str | None = None  # the model's last failure: its MAP is not recorded, the answer is
-        self.current = None if self.done else self._next()
-        self.asked_at: str | None = None
+    def _index_of(self, k: int, pair) -> int:
+        index = self.chooser.index_of(pair)
+        if index is None:
+            raise ArtifactError(f"{session_path(self.folder, self.session.session_id)}: key 'answers[{k}].pair': {pair} "
+                                f"is not a test pair of episode {self.session.episode}")
+        return index
 
-    @property
-    def done(self) -> bool:
-        return len(self.session.answers) >= self.session.queries_total
+    def choices(self) -> np.ndarray:
+        """Shape (answers,): the answers' codes (:data:`~prefstudy.session.files.ANSWER_CODES`)."""
+        return np.array([ANSWER_CODES[a["answer"]] for a in self.session.answers], dtype=np.int64)
+
+    def current_pair(self) -> tuple[int, int]:
+        """The current query's pair (A, B) as the test pool holds it."""
+        a, b = self.pairs[self.current]
+        return int(a), int(b)
+
+    def left_is_a(self, query: int) -> bool:
+        """Whether query ``query`` (1-based) shows A on the left (:func:`~prefstudy.session.chooser.left_is_a`)."""
+        return left_is_a(self.session.session_id, self.session.queries_total, query)
+
+    def current_sides(self) -> tuple[int, int]:
+        """(left, right): the trajectories shown on each side for the current query."""
+        a, b = self.current_pair()
+        return (a, b) if self.left_is_a(len(self.session.answers) + 1) else (b, a)
+
+    def mark_asked(self) -> None:
+        """The kernel has built the current question: its ``asked_at`` (the kernel's clock)."""
+        self.asked_at, self.browser = now(), {}
+
+    def browser_reported(self, query: int, event: str, epoch_ms: float) -> None:
+        """The participant's browser says the current question was ``shown`` (both storyboards
+        drawn) or ``clicked``, at ``epoch_ms`` on its clock; a report on another query is dropped."""
+        if event in ("shown", "clicked") and query == len(self.session.answers) + 1 and not self.done:
+            self.browser[f"{event}_at"] = browser_time(epoch_ms)
+
+    def question_times(self) -> dict:
+        """The current question's times for its answer record (see :mod:`prefstudy.session.files`)."""
+        return {"asked_at": self.asked_at or now(), "shown_at": self.browser.get("shown_at"),
+                "clicked_at": self.browser.get("clicked_at"), "answered_at": now()}
+
+
+class SessionInference(SessionQuestions):
+    """What a session's answers say: the exact posterior at the assumed β, and the guess."""
 
     @property
     def log_posterior(self) -> np.ndarray:
         """Shape (|P|,): log P(V | answers) + const at the assumed beta, as stage 06 recomputes it."""
-        return sequence_log_posterior(self.likelihood[self.asked], self.choices())
+        return self.chooser.log_posterior(self.asked, self.choices())
 
     @property
     def posterior(self) -> np.ndarray:
@@ -219,75 +120,63 @@ class QuerySession:
         """The robot's guess (:func:`prefstudy.data.posterior.session_map`: the rule stage 06 scores)."""
         return session_map(self.log_posterior, self.session.session_id)
 
-    def current_pair(self) -> tuple[int, int]:
-        """The current query's pair (A, B) as the test pool holds it."""
-        a, b = self.pairs[self.current]
-        return int(a), int(b)
+    def reveal(self) -> RevealGuess:
+        """The guess the page reveals now (:func:`~prefstudy.session.guess.reveal_guess`: a pure
+        function of the answers and the session id), recorded once with its time."""
+        guess = reveal_guess(self.log_posterior, self.session.session_id)
+        self.record_reveal(guess)
+        return guess
 
-    def left_is_a(self, query: int) -> bool:
-        """Whether query ``query`` (1-based) shows A on the left. Within a session, A is on the left
-        in half of the queries (one more when their number is odd), in an order shuffled by a
-        generator seeded from the session id: counterbalanced within and across participants,
-        and the same when a session resumes."""
-        total = self.session.queries_total
-        seed = int.from_bytes(hashlib.sha256(self.session.session_id.encode()).digest()[:8], "big")
-        order = np.random.default_rng(seed).permutation(np.arange(total) < (total + 1) // 2)
-        return bool(order[query - 1])
 
-    def current_sides(self) -> tuple[int, int]:
-        """(left, right): the trajectories shown on each side for the current query."""
-        a, b = self.current_pair()
-        return (a, b) if self.left_is_a(len(self.session.answers) + 1) else (b, a)
+class QuerySession(SessionInference):
+    """One participant's session over the test split's pairs of one episode.
 
-    def mark_shown(self) -> None:
-        """The current question is on the participant's screen now: its ``asked_at``."""
-        self.asked_at = now()
+    Args:
+        config: the study. candidates, choice, assumed_beta, strategy, episode, queries, learned:
+            what chooses the pairs (:class:`~prefstudy.session.chooser.QueryChooser`); a resumed
+            session keeps its own strategy, β, episode and number of queries.
+        folder: the sessions folder. rng: draws the session id (and the ``random`` strategy's pairs).
+        predict: optionally ``f(queries (1, l, 2), choices (1, l)) -> (name, marginals, preference id)``,
+            a learned model's prediction recorded beside the exact posterior's (:func:`robot_map_after`).
+        resume: a saved session to continue, or None for a new one.
+        mode, consent_sha256: ``participant`` or ``experimenter``, and the consent text's SHA-256 (a new session's).
+    """
+
+    def __init__(self, config, candidates: QueryPool, choice: ChoiceModel, assumed_beta: float | None, strategy: str,
+                 episode: int, queries: int, folder: Path, rng: np.random.Generator, predict=None,
+                 resume: Session | None = None, mode: str = "participant", consent_sha256: str | None = None,
+                 learned: Callable[[float | None], np.ndarray] | None = None) -> None:
+        from .. import __version__
+
+        r = resume  # a resumed session keeps its own settings
+        where = str(session_path(Path(folder), r.session_id)) if r is not None else "notebook 09"
+        chooser = QueryChooser(candidates, choice, assumed_beta if r is None else r.assumed_beta, strategy if r is None else r.strategy,
+                               episode if r is None else r.episode, queries if r is None else r.queries_total, learned, where)
+        self.strategy, self.assumed_beta, self.predict = chooser.strategy, assumed_beta if r is None else r.assumed_beta, predict
+        # the model's last marginals, or its last failure (its MAP is then not recorded; the answer is)
+        self.model_marginals, self.model_error = None, None
+        super().__init__(r or Session(new_session_id(rng), config.name, study_sha256(config), __version__, assumed_beta,
+                                      strategy, int(episode), queries, now(), mode=mode, page_version=page_version(),
+                                      consent_sha256=consent_sha256), folder, chooser, rng)
 
     def answer_side(self, query: int, side: str) -> bool:
-        """Record a click ("left", "right" or "none") on query ``query`` in trajectory terms (see
-        :meth:`answer`)."""
+        """Record a click ("left", "right" or "none") on query ``query`` in trajectory terms (see :meth:`answer`)."""
         if side == "none":
             return self.answer(query, "none")
-        left_is_a = self.left_is_a(query)
-        return self.answer(query, "A" if (side == "left") == left_is_a else "B")
-
-    def _index_of(self, k: int, pair) -> int:
-        hits = np.flatnonzero((self.pairs[:, 0] == pair[0]) & (self.pairs[:, 1] == pair[1]))
-        if not len(hits):
-            raise ArtifactError(f"{session_path(self.folder, self.session.session_id)}: key 'answers[{k}].pair': {pair} "
-                                f"is not a test pair of episode {self.session.episode}")
-        return int(hits[0])
-
-    def _next(self) -> int:
-        available = np.ones(len(self.pairs), bool)
-        available[self.asked] = False
-        if self.strategy == "random":
-            score = self.rng.random(len(self.pairs))
-        else:
-            post = posterior_from_log(sequence_log_posterior(self.selection[self.asked], self.choices()))
-            score = scores(self.strategy.removeprefix(LEARNED_PREFIX), post[None, :], self.selection, self.selection_entropy)[0]
-        return best_available(score, available)
+        return self.answer(query, "A" if (side == "left") == self.left_is_a(query) else "B")
 
     def answer(self, query: int, answer: str) -> bool:
         """Record ``answer`` to query number ``query`` (1-based) and save; False, recording
         nothing, when that query was already answered (a double click), the session is over, or
-        it continues in another window. A failed save keeps the answer in memory and sets
-        :attr:`error`."""
+        it continues in another window. A failed save keeps the answer in memory and sets :attr:`error`."""
         if self.done or self.elsewhere or query != len(self.session.answers) + 1:
             return False
         a, b = self.current_pair()
         self.asked.append(self.current)
         self.session.answers.append({"query": query, "pair": [a, b], "left": a if self.left_is_a(query) else b, "answer": answer,
-                                     "asked_at": self.asked_at or now(), "answered_at": now()})
-        robot_map = {"exact_posterior_map": self.map_preference(), "model": None, "model_map": None}
-        if self.predict is not None:
-            try:
-                name, self.model_marginals, predicted = self.predict(self.pairs[self.asked][None, :, :], self.choices()[None, :])
-                robot_map.update(model=name, model_map=int(predicted))
-                self.model_error = None
-            except Exception as error:  # noqa: BLE001 - whatever the model does, the participant's answer counts
-                self.model_marginals = None
-                self.model_error = str(error) if isinstance(error, ArtifactError) else one_line(error)
+                                     **self.question_times()})
+        robot_map, self.model_marginals, self.model_error = robot_map_after(self.predict, self.pairs[self.asked], self.choices(),
+                                                                            self.map_preference())
         self.session.answers[-1]["robot_map"] = robot_map
         self.session.complete = self.done
         if not self.save():
@@ -296,64 +185,30 @@ class QuerySession:
             self.session.complete = False
             return False
         if not self.done:
-            self.current = self._next()
-            self.asked_at = None
+            self.current = self.chooser.next(self.asked, self.choices(), self.rng)
+            self.asked_at, self.browser = None, {}
         return True
 
-    def choices(self) -> np.ndarray:
-        return np.array([ANSWER_CODES[a["answer"]] for a in self.session.answers], dtype=np.int64)
 
-    def save(self) -> bool:
-        """Save; False when another window has taken the session over (nothing written, and
-        :attr:`elsewhere` set). A failed write keeps everything in memory and sets :attr:`error`."""
-        try:
-            save_session(self.folder, self.session)
-            self.error = None
-        except SessionElsewhere:
-            self.elsewhere = True
-            return False
-        except ArtifactError as error:
-            self.error = str(error)
-        return True
+def robot_map_after(predict, queries: np.ndarray, codes: np.ndarray, exact_map: int) -> tuple[dict, list | None, str | None]:
+    """What the robot would guess after an answer (the session file's ``robot_map``), the learned
+    model's marginals for the experimenter's panel, and why the model gave none.
 
-    def state(self, preference: int) -> None:
-        """Record the participant's own preference (asked before the reveal) and save."""
-        self.session.stated_preference = int(preference)
-        self.session.stated_at = now()
-        if not self.save():
-            self.session.stated_preference = self.session.stated_at = None
+    Args:
+        predict: the learned model (``f(queries (1, l, 2), choices (1, l))``), or None.
+        queries: shape (l, 2), the pairs asked. codes: shape (l,), their answers.
+        exact_map: the exact posterior's MAP.
 
-    def reveal(self) -> int:
-        """The guess the page reveals now, recorded (once) with its time; returns it."""
-        if self.session.revealed_preference is None:
-            self.session.revealed_preference, self.session.revealed_at = self.map_preference(), now()
-            if not self.save():
-                self.session.revealed_preference = self.session.revealed_at = None
-        return self.session.revealed_preference if self.session.revealed_preference is not None else self.map_preference()
-
-    def consent(self) -> None:
-        self.session.consented_at = now()
-        if not self.save():
-            self.session.consented_at = None
-
-    def finish(self, answer: str | None) -> None:
-        """The end screen's Finish: the optional answer to "Is this how you would want it done?",
-        and the session is closed (no page writes it again)."""
-        self.session.reveal_answer, self.session.finished_at = answer, now()
-        if not self.save():
-            self.session.reveal_answer = self.session.finished_at = None
-
-    @property
-    def step(self) -> str:
-        """Where the session stands: ``consent``, ``queries``, ``state`` (its own preference),
-        ``reveal``, ``finished``."""
-        if self.session.finished_at is not None:
-            return "finished"
-        if self.session.consented_at is None and not self.session.answers:
-            return "consent"
-        if not self.done:
-            return "queries"
-        return "state" if self.session.stated_preference is None else "reveal"
+    Whatever the model raises, the answer counts: its MAP is left out and the reason kept (one line).
+    """
+    robot_map = {"exact_posterior_map": int(exact_map), "model": None, "model_map": None}
+    if predict is None:
+        return robot_map, None, None
+    try:
+        name, marginals, predicted = predict(queries[None, :, :], codes[None, :])
+    except Exception as error:  # noqa: BLE001 - whatever the model does, the participant's answer counts
+        return robot_map, None, str(error) if isinstance(error, ArtifactError) else one_line(error)
+    return {**robot_map, "model": name, "model_map": int(predicted)}, marginals, None
 
 
 def open_session(config, settings: dict, folder: Path, consent: str | None = None, **kwargs) -> QuerySession | PageRefusal:

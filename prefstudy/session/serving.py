@@ -36,6 +36,9 @@ RESTARTS = 3  # model processes started again within RESTART_WINDOW_S before the
 RESTART_WINDOW_S = 60.0
 # Voilà started through this: it is killed when the process that started it dies (the signal
 # survives exec), whatever kills that process, SIGKILL included.
+# The page's Voilà template (Voilà's lab template without its CDN requests), found by Voilà on JUPYTER_PATH.
+PAGE_TEMPLATE = "prefstudy"
+TEMPLATE_ROOT = Path(__file__).resolve().parent / "voila_template"
 DIE_WITH_PARENT_EXEC = ("import os, sys; from prefstudy.core.lifetime import die_with_parent; "
                         "die_with_parent(int(sys.argv[1])); os.execvp(sys.argv[2], sys.argv[2:])")
 
@@ -44,9 +47,9 @@ def draw_page_storyboards(config: str | Path, episode: int, workers: int | None 
     """Draw, into the study's storyboard cache, every storyboard the page can show for
     ``episode`` (:func:`~prefstudy.session.drawings.page_storyboards`) that it lacks; returns
     (drawn, shown): how many queries had to be drawn, of how many the page can show."""
+    from .chooser import example_pair
     from .drawings import page_storyboards, predraw_storyboards
     from .material import page_inputs, storyboard_cache
-    from .page import example_pair
 
     study, pool, candidates = page_inputs(str(config))
     shown = page_storyboards(pool, candidates, episode, example_pair(candidates, episode))
@@ -186,8 +189,10 @@ def _stop(process: subprocess.Popen) -> None:
 
 def _server_environment(env: dict, folder: str) -> dict:
     """``env`` for Voilà and the model process: agg plots, the model server's socket in
-    ``folder`` and a new key, and this very package importable."""
+    ``folder`` and a new key, this very package importable, and the page's template first on
+    Jupyter's data path."""
     environment = {**env, "MPLBACKEND": "agg", ADDRESS_ENV: os.path.join(folder, "models.sock"), KEY_ENV: new_key()}
+    environment["JUPYTER_PATH"] = os.pathsep.join(p for p in (str(TEMPLATE_ROOT), environment.get("JUPYTER_PATH", "")) if p)
     package_parent = str(Path(__file__).resolve().parents[2])
     environment["PYTHONPATH"] = os.pathsep.join(p for p in (package_parent, environment.get("PYTHONPATH", "")) if p)
     return environment
@@ -257,7 +262,7 @@ def page_server(notebook: Path, port: int, pool: int = 0, env: dict | None = Non
                        environment, output, give_up)
     try:
         server = subprocess.Popen([sys.executable, "-c", DIE_WITH_PARENT_EXEC, str(os.getpid()), voila, str(notebook), "--no-browser",
-                                   f"--port={port}", "--Voila.port_retries=0", "--Voila.ip=127.0.0.1", *preheat,
+                                   f"--port={port}", "--Voila.port_retries=0", "--Voila.ip=127.0.0.1", f"--template={PAGE_TEMPLATE}", *preheat,
                                    "--MappingKernelManager.cull_idle_timeout=600", "--MappingKernelManager.cull_interval=60"],
                                   cwd=cwd or PROJECT_ROOT, env=environment, stdout=output, stderr=output)
         if watch.failure is not None:  # it gave up before Voilà started
