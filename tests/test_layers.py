@@ -110,3 +110,41 @@ def test_every_function_fits_in_the_head():
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 >= 60:
                 long.append(f"{path.relative_to(PACKAGE.parent)}:{node.lineno} {node.name} ({node.end_lineno - node.lineno + 1} lines)")
     assert long == []
+
+
+# Classes of 60 lines or longer that are not split yet, each with why; the test below fails when one
+# of them is split (take it off the list) or another grows this long (split it).
+LONG_CLASSES = {
+    "prefstudy/chain/stages.py:Stage": "the stage's open/finish protocol; not split yet",
+    "prefstudy/core/config.py:TrainingConfig": "a config dataclass: one field and its prose per key",
+    "prefstudy/learning/model.py:TrajectoryEncoder": "a torch module (learning/ is another engineer's)",
+    "prefstudy/learning/model.py:PreferenceNet": "a torch module (learning/ is another engineer's)",
+    "prefstudy/learning/model.py:CompositionalPreferenceNet": "a torch module (learning/ is another engineer's)",
+    "prefstudy/planning/planner.py:SymKPlanner": "the planner's process protocol; not split yet",
+    "prefstudy/session/model_process.py:ModelLink": "the model process's connection protocol; not split yet",
+}
+
+
+def long_classes(root=PACKAGE) -> dict[str, int]:
+    """Every class of the package 60 lines or longer (docstring included): 'path:name' -> lines."""
+    found = {}
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef) and node.end_lineno - node.lineno + 1 >= 60:
+                found[f"{path.relative_to(root.parent).as_posix()}:{node.name}"] = node.end_lineno - node.lineno + 1
+    return found
+
+
+def test_every_class_fits_in_the_head_or_is_listed_with_why():
+    """No class of the package is 60 lines or longer (as for functions), but the few listed in
+    LONG_CLASSES; the list is exact, so a split class leaves it and a new long one fails."""
+    found = long_classes()
+    assert sorted(set(found) - set(LONG_CLASSES)) == [], {k: v for k, v in found.items() if k not in LONG_CLASSES}
+    assert sorted(set(LONG_CLASSES) - set(found)) == [], "split since: take them off LONG_CLASSES"
+
+
+def test_the_class_rule_sees_a_long_class(tmp_path):
+    package = tmp_path / "prefstudy"
+    (package / "session").mkdir(parents=True)
+    (package / "session" / "page.py").write_text("class Page:\n" + "    x = 1\n" * 59 + "\nclass Short:\n    y = 2\n")
+    assert long_classes(package) == {"prefstudy/session/page.py:Page": 60}

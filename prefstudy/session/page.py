@@ -51,20 +51,36 @@ from .query import QuerySession
 from .screens import ConsentScreen, InstructionsScreen, OwnPreferenceScreen, QueryScreen, RevealScreen
 
 
+def guarded(action: Callable, page) -> Callable:
+    """``action`` as a button of ``page`` calls it: whatever it raises, the participant reads one
+    sentence (:data:`~prefstudy.session.page_text.PAGE_FAILED`) and the terminal gets one line."""
+    @functools.wraps(action)
+    def run(*args) -> None:
+        try:
+            action(*args)
+        except Exception as error:  # noqa: BLE001 - a participant never reads a traceback
+            page.failed = True
+            session_id = page.session.session.session_id
+            tell_terminal(f"query page failed (session {session_id}, {action.__name__}): {one_line(error)}")
+            page.view.display("none", session_id, "failed")
+            page.view.message.value = f"<h3 class='page-failed'>{html.escape(PAGE_FAILED)}</h3>"
+    return run
+
+
 class PageScreens:
     """The page's widgets: every screen built once, the experimenter's panel, the browser clock.
-    ``actions`` is what the buttons call (the :class:`QueryPage`), each through :meth:`guarded`."""
+    ``actions`` is what the buttons call (the :class:`QueryPage`), each through :func:`guarded`."""
 
     def __init__(self, session: QuerySession, space, experimenter: bool, consent: str, drawings, actions) -> None:
         import ipywidgets as w
 
         self.state, self.message = w.HTML(), w.HTML()  # state: hidden, the page's state for tests
         self.clock = browser_clock(lambda event, query, at: session.browser_reported(query, event, at))
-        self.consent = ConsentScreen(consent, actions.guarded(actions.agree))
-        self.instructions = InstructionsScreen(actions.guarded(actions.start))
-        self.query = QueryScreen(actions.guarded(actions.click))
-        self.own = OwnPreferenceScreen(space, actions.guarded(actions.save_state))
-        self.reveal = RevealScreen(actions.guarded(actions.finish))
+        self.consent = ConsentScreen(consent, guarded(actions.agree, actions))
+        self.instructions = InstructionsScreen(guarded(actions.start, actions))
+        self.query = QueryScreen(guarded(actions.click, actions))
+        self.own = OwnPreferenceScreen(space, guarded(actions.save_state, actions))
+        self.reveal = RevealScreen(guarded(actions.finish, actions))
         self.screens = {"consent": self.consent.box, "instructions": self.instructions.box, "query": self.query.box,
                         "state": self.own.box, "reveal": self.reveal.box, "finished": w.VBox([w.HTML(FINISHED)]),
                         "elsewhere": w.VBox([w.HTML(ELSEWHERE)])}
@@ -87,24 +103,8 @@ class PageScreens:
 
 
 class PageFlow:
-    """Which screen the page shows, and with what (one method per step): the part of
-    :class:`QueryPage` that follows the session; its subclass adds what a participant does.
-
-    Args:
-        session: the participant's session. pool: the trajectory pool (its storyboards).
-        space: the preference space. experimenter: show the experimenter's panel.
-        consent: the consent screen's HTML (:func:`~prefstudy.session.page_text.consent_html`).
-        drawings: what draws the storyboards (default :class:`prefstudy.session.drawings.Drawings`).
-    """
-
-    def __init__(self, session: QuerySession, pool, space, experimenter: bool = False, consent: str = CONSENT,
-                 drawings=None) -> None:
-        self.session, self.pool, self.space = session, pool, space
-        self.drawings = drawings if drawings is not None else Drawings(pool)
-        self.example_pair = tuple(int(t) for t in session.pairs[-1])  # example_pair() of the participant's episode
-        self.view = PageScreens(session, space, experimenter, consent, self.drawings, self)
-        self.widget, self.failed = self.view.widget, False
-        self.show(session.step)
+    """Which screen the page shows, and with what (one method per step); :class:`QueryPage`
+    builds it and adds what a participant does."""
 
     def show(self, step: str) -> None:
         """Show the screen of ``step`` (a :attr:`QuerySession.step`, or ``elsewhere``)."""
@@ -135,42 +135,42 @@ class PageFlow:
 
     def _show_state(self) -> None:
         self._display("state")
-        self.drawings.prepare((self._plan(self.session.map_preference()),), (REVEAL_TITLE,))
-
-    def _plan(self, preference: int) -> int:
-        return self.pool.optimal[self.session.session.episode][preference]
+        self.drawings.prepare((self.pool.optimal[self.session.session.episode][self.session.map_preference()],), (REVEAL_TITLE,))
 
     def _show_reveal(self) -> None:
         guess = self.session.reveal()
         if self.session.elsewhere:
             return self._show_elsewhere()
-        self.view.reveal.show(self.space, guess, self.drawings.storyboards((self._plan(guess.preference),), (REVEAL_TITLE,))[0])
+        plan = self.pool.optimal[self.session.session.episode][guess.preference]
+        self.view.reveal.show(self.space, guess, self.drawings.storyboards((plan,), (REVEAL_TITLE,))[0])
         self._display("reveal", preference=guess.preference, doubtful=str(guess.doubtful).lower())
 
     def _show_finished(self) -> None:
         self._display("finished")
 
-    def _show_elsewhere(self) -> None:
+    def _show_elsewhere(self) -> None:  # another window saved the session since this one read it
         self._display("elsewhere")
 
 
 class QueryPage(PageFlow):
-    """The page for one :class:`QuerySession` (see the module's docstring; arguments as
-    :class:`PageFlow`'s): one method per action, so that its flow runs without a browser."""
+    """The page for one :class:`QuerySession` (see the module's docstring): one method per screen
+    and one per action, so that its flow runs without a browser.
 
-    def guarded(self, action: Callable) -> Callable:
-        """``action`` as a button calls it: whatever it raises, the participant reads one sentence
-        (:data:`~prefstudy.session.page_text.PAGE_FAILED`) and the terminal gets one line."""
-        @functools.wraps(action)
-        def run(*args) -> None:
-            try:
-                action(*args)
-            except Exception as error:  # noqa: BLE001 - a participant never reads a traceback
-                self.failed = True
-                tell_terminal(f"query page failed (session {self.session.session.session_id}, {action.__name__}): {one_line(error)}")
-                self.view.display("none", self.session.session.session_id, "failed")
-                self.view.message.value = f"<h3 class='page-failed'>{html.escape(PAGE_FAILED)}</h3>"
-        return run
+    Args:
+        session: the participant's session. pool: the trajectory pool (its storyboards).
+        space: the preference space. experimenter: show the experimenter's panel.
+        consent: the consent screen's HTML (:func:`~prefstudy.session.page_text.consent_html`).
+        drawings: what draws the storyboards (default :class:`prefstudy.session.drawings.Drawings`).
+    """
+
+    def __init__(self, session: QuerySession, pool, space, experimenter: bool = False, consent: str = CONSENT,
+                 drawings=None) -> None:
+        self.session, self.pool, self.space = session, pool, space
+        self.drawings = drawings if drawings is not None else Drawings(pool)
+        self.example_pair = tuple(int(t) for t in session.pairs[-1])  # example_pair() of the participant's episode
+        self.view = PageScreens(session, space, experimenter, consent, self.drawings, self)
+        self.widget, self.failed = self.view.widget, False
+        self.show(session.step)
 
     def agree(self) -> None:
         """"I agree, start"."""

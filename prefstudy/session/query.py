@@ -121,9 +121,14 @@ class SessionInference(SessionQuestions):
         return session_map(self.log_posterior, self.session.session_id)
 
     def reveal(self) -> RevealGuess:
-        """The guess the page reveals now (:func:`~prefstudy.session.guess.reveal_guess`: a pure
-        function of the answers and the session id), recorded once with its time."""
-        guess = reveal_guess(self.log_posterior, self.session.session_id)
+        """The guess the page reveals (:func:`~prefstudy.session.guess.reveal_guess`: a pure
+        function of the answers and the session id), recorded once with its time; a session that
+        recorded its reveal shows that one again."""
+        record = self.session
+        if record.revealed_preference is not None and record.revealed_probability is not None:
+            return RevealGuess(record.revealed_preference, record.revealed_probability, bool(record.revealed_doubtful),
+                               tuple((int(p), float(q)) for p, q in record.revealed_alternatives or ()))
+        guess = reveal_guess(self.log_posterior, record.session_id)
         self.record_reveal(guess)
         return guess
 
@@ -135,11 +140,10 @@ class QuerySession(SessionInference):
         config: the study. candidates, choice, assumed_beta, strategy, episode, queries, learned:
             what chooses the pairs (:class:`~prefstudy.session.chooser.QueryChooser`); a resumed
             session keeps its own strategy, β, episode and number of queries.
-        folder: the sessions folder. rng: draws the session id (and the ``random`` strategy's pairs).
+        folder: the sessions folder. rng: draws the session id and the ``random`` strategy's pairs.
         predict: optionally ``f(queries (1, l, 2), choices (1, l)) -> (name, marginals, preference id)``,
             a learned model's prediction recorded beside the exact posterior's (:func:`robot_map_after`).
-        resume: a saved session to continue, or None for a new one.
-        mode, consent_sha256: ``participant`` or ``experimenter``, and the consent text's SHA-256 (a new session's).
+        resume: a saved session to continue, or None for a new one. mode, consent_sha256: ``participant`` or ``experimenter``, and the consent text's SHA-256 (a new session's).
     """
 
     def __init__(self, config, candidates: QueryPool, choice: ChoiceModel, assumed_beta: float | None, strategy: str,
