@@ -354,3 +354,140 @@ def test_a_pre_started_kernel_waits_for_its_visitor_and_reads_the_url(voila_preh
     assert not visit.problems, visit.problems
     record = saved(data, visit.session)
     assert record["config"] == "smoke" and record["mode"] == "participant" and record["complete"]
+
+
+def _outside(url: str) -> bool:
+    """Whether a request leaves this machine's 127.0.0.1 (a blob: or data: URL of the page does not)."""
+    from urllib.parse import urlparse
+
+    if url.startswith("data:"):
+        return False
+    return (urlparse(url.removeprefix("blob:")).hostname or "") != "127.0.0.1"
+
+
+# In the page from its start: the first moment (browser clock) each question's two storyboards were
+# loaded and visible, looked at every animation frame.
+SEEN = """
+window.bothSeen = {};
+const look = () => {
+  const s = document.querySelector('span.page-state');
+  const shown = [...document.querySelectorAll('img.query-storyboard')].filter(i => i.offsetParent !== null && i.complete && i.naturalWidth > 0);
+  if (s && s.dataset.step === 'query' && shown.length === 2 && !(s.dataset.query in window.bothSeen)) window.bothSeen[s.dataset.query] = Date.now();
+  requestAnimationFrame(look);
+};
+requestAnimationFrame(look);
+"""
+
+
+def test_browser_times_fixed_buttons_no_focus_carried_over_and_no_request_leaves_the_machine(voila):
+    """A participant's ten questions in Chromium at 1366x768: each answer's ``shown_at`` lies
+    between the moment the test's watcher in the page saw both storyboards loaded and visible
+    and the click, and ``clicked_at`` at the click; all from the browser's clock. The answer
+    buttons sit at one place on every question, no answer button keeps the focus into the next
+    question, and no request of any page (consent to the reveal, a bad link, the experimenter's
+    view) leaves 127.0.0.1."""
+    from datetime import datetime
+
+    url, data = voila
+    outside: list[str] = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1366, "height": 768})
+        page.on("request", lambda request: outside.append(request.url) if _outside(request.url) else None)
+        page.add_init_script(SEEN)
+        page.goto(url + "?config=smoke", timeout=120_000)
+        session_id = wait_for_step(page, "consent")["session"]
+        page.get_by_role("button", name="I agree, start").click()
+        wait_for_step(page, "instructions")
+        page.get_by_role("button", name="Start the questions").click()
+        moments, tops, focused = [], [], []
+        for number in range(1, 11):
+            wait_for_step(page, "query", number)
+            both_seen = page.wait_for_function(f"() => window.bothSeen[{number}]", timeout=60_000).json_value()
+            focused.append(page.evaluate("() => document.activeElement.classList.contains('answer-button')"))
+            tops.append(tuple(round(page.get_by_role("button", name=n, exact=True).bounding_box()["y"]) for n in ("I prefer A", "No preference")))
+            time.sleep(LOOK_S)
+            before_click = page.evaluate("() => Date.now()")
+            page.get_by_role("button", name=("I prefer A", "I prefer B", "No preference")[number % 3], exact=True).click()
+            after_click = page.evaluate("() => Date.now()")
+            moments.append((both_seen, before_click, after_click))
+        wait_for_step(page, "state")
+        page.goto(url + "?config=smoke&session=not-a-session!", timeout=120_000)
+        wait_for_step(page, "refused")
+        page.goto(url + f"?config=smoke&session={session_id}&experimenter=1", timeout=120_000)
+        wait_for_step(page, "state")
+        browser.close()
+    answers = saved(data, session_id)["answers"]
+
+    def ms(text):
+        return datetime.fromisoformat(text).timestamp() * 1000
+
+    for answer, (both_seen, before_click, after_click) in zip(answers, moments):
+        assert answer["shown_at"] is not None and answer["clicked_at"] is not None, answer
+        # the clock reports two frames after it saw both pictures decoded; the watcher looks every frame
+        assert both_seen - 20 <= ms(answer["shown_at"]) <= before_click, (answer, both_seen, before_click)
+        assert before_click - 1 <= ms(answer["clicked_at"]) <= after_click + 1, (answer, before_click, after_click)
+    assert len(set(tops)) == 1, tops  # the buttons at one place on every question
+    assert not any(focused), focused  # no answer button keeps the focus into the next question
+    assert outside == [], outside
+
+
+def reveal_sessions(data: Path, config, count: int) -> list[str]:
+    """One saved session at the reveal step for every preference (0 .. count - 1), the odd ones
+    doubtful with three alternatives (the reveal's longest text): the page's own QuerySession,
+    answered, stated and revealed, its reveal then set to that preference."""
+    from prefstudy.evaluation.active import test_query_pool
+    from prefstudy.session.files import save_session
+    from prefstudy.session.query import QuerySession
+    from tests.participant_driver import study_of
+
+    costs, choice, pool, _ = study_of(data, config)
+    candidates = test_query_pool(pool.episode_index, costs, config)
+    ids = []
+    for preference in range(count):
+        session = QuerySession(config, candidates, choice, 0.5, "information_gain", 0, config.dataset.queries, data / "sessions",
+                               np.random.default_rng(preference))
+        session.consent()
+        for query in range(1, config.dataset.queries + 1):
+            session.answer(query, "none")
+        session.state(0)
+        record = session.session
+        record.revealed_preference, record.revealed_at, record.revealed_probability = preference, record.stated_at, 0.3
+        record.revealed_doubtful = bool(preference % 2)
+        record.revealed_alternatives = [[preference, 0.3], [(preference + 1) % count, 0.2], [(preference + 2) % count, 0.1]]
+        save_session(data / "sessions", record)
+        ids.append(record.session_id)
+    return ids
+
+
+def test_every_reveal_keeps_its_choices_and_finish_in_view_at_1366x768(voila):
+    """The real page in Chromium reopens a session at its reveal for each of the 27 preferences
+    (the odd ones doubtful, listing three alternatives): the heading, Yes, Partly, No and Finish
+    are inside the 1366x768 window every time, and a doubtful one says it could not tell."""
+    from prefstudy.planning.preferences import preference_space
+
+    url, data = voila
+    config = load_config(ROOT / "configs/smoke.yaml")
+    ids = reveal_sessions(data, config, preference_space(config).size)
+    misplaced = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1366, "height": 768})
+        for preference, session_id in enumerate(ids):
+            page.goto(url + f"?config=smoke&session={session_id}", timeout=120_000)
+            state = wait_for_step(page, "reveal")
+            assert int(state["preference"]) == preference and state["doubtful"] == ("true" if preference % 2 else "false")
+            page.wait_for_function("() => [...document.querySelectorAll('img')].some(i => i.offsetParent !== null && i.complete "
+                                   "&& i.naturalWidth > 0)", timeout=60_000)
+            if preference % 2:
+                assert "I could not tell your preference from your answers" in page.inner_text("body")
+            for name in ("Yes", "Partly", "No"):
+                box = page.get_by_label(name, exact=True).bounding_box()
+                if box is None or box["y"] < 0 or box["y"] + box["height"] > 768:
+                    misplaced.append((preference, name, box))
+            if not inside_viewport(page, "Finish"):
+                misplaced.append((preference, "Finish", page.get_by_role("button", name="Finish").bounding_box()))
+            if preference in (0, 1):
+                page.screenshot(path=str(ARTIFACTS / f"reveal_{'doubtful' if preference else 'confident'}.png"))
+        browser.close()
+    assert misplaced == [], misplaced

@@ -41,9 +41,13 @@ def _parser() -> argparse.ArgumentParser:
     execute.add_argument("timeout", type=int)
     execute.add_argument("model", nargs="?")
     sessions = sub.add_parser("sessions", help="a study with people: its page and its saved sessions")
-    sessions.add_argument("action", choices=["export", "page", "serve"],
+    sessions.add_argument("action", choices=["export", "page", "serve", "assumed-beta"],
                           help="export: every complete, valid session to one CSV; page: the notebook Voila serves; "
-                               "serve: that notebook served (make session): storyboards drawn ahead, one shared model process, Voila")
+                               "serve: that notebook served (make session): storyboards drawn ahead, one shared model process, Voila; "
+                               "assumed-beta: how often the page's guess is right and doubtful, for simulated users, "
+                               "under each assumed β (--out: the markdown file whose table to rewrite)")
+    sessions.add_argument("--sessions", type=int, default=200, help="assumed-beta: simulated sessions per user and assumed β")
+    sessions.add_argument("--seed", type=int, default=0, help="assumed-beta: the seed of the simulated users")
     sessions.add_argument("--config", type=Path, help="the study (export; page: its consent text is checked)")
     sessions.add_argument("--out", type=Path, help="the file to write (export: default data/<config>/sessions.csv)")
     sessions.add_argument("--include-incomplete", action="store_true",
@@ -51,7 +55,7 @@ def _parser() -> argparse.ArgumentParser:
     sessions.add_argument("--include-experimenter", action="store_true", help="export: the experimenter's sessions too")
     sessions.add_argument("--strategy", help="page: how the page chooses each next query (default: notebook 09's, "
                           "information_gain; learned_information_gain chooses on the learned posterior)")
-    sessions.add_argument("--assumed-beta", help="page: the β the page's posterior assumes (default: notebook 09's, 10)")
+    sessions.add_argument("--assumed-beta", help="page: the β the page's posterior assumes (default: notebook 09's, 0.5)")
     sessions.add_argument("--port", type=int, default=8866, help="serve: the port on 127.0.0.1")
     sessions.add_argument("--pool", type=int, default=2, help="serve: kernels started ahead, each waiting for a visitor (0: none)")
     sessions.add_argument("--refill-s", type=float, default=1.0, help="serve: seconds after a visitor takes a started kernel "
@@ -68,6 +72,21 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _sessions(args: argparse.Namespace) -> None:
+    if args.action == "assumed-beta":
+        from ..session.assumed_beta import assumed_beta_block, with_table
+
+        if args.config is None:
+            raise PrefstudyError("sessions assumed-beta: give the study's --config (e.g. configs/default.yaml)")
+        block = assumed_beta_block(_project_path(args.config), args.episode, args.sessions, args.seed)
+        if args.out is None:
+            print(block)
+            return
+        try:
+            args.out.write_text(with_table(args.out.read_text(), block))
+        except (OSError, ValueError) as error:
+            raise PrefstudyError(f"sessions assumed-beta: {args.out}: {error}") from None
+        print(f"wrote the assumed-beta table into {args.out}")
+        return
     if args.action == "export":
         from ..session.study import export_sessions
 

@@ -103,6 +103,22 @@ def table_markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
+def assumed_beta_block(config: str, episode: int, sessions: int, seed: int) -> str:
+    """The table for the study of ``config`` (its stages 02 and 03 must have run), as the docs
+    show it: the command that made it, then the table (:func:`assumed_beta_table`, threshold
+    :data:`~prefstudy.session.guess.DOUBT_BELOW`, the users' generator seeded by ``seed``)."""
+    from ..core.artifacts import stage_dir
+    from ..data.dataset import load_choice_model
+    from .material import page_inputs
+
+    study, _, candidates = page_inputs(config)
+    choice = load_choice_model(stage_dir(study.name, "03_simulated_users"))
+    table = assumed_beta_table(candidates, choice, episode, study.dataset.queries, sessions, np.random.default_rng(seed))
+    return (f"`python -m prefstudy sessions assumed-beta --config {config} --episode {episode} --sessions {sessions} "
+            f"--seed {seed}` (episode {episode}'s {int((candidates.episode == episode).sum())} test pairs, "
+            f"{study.dataset.queries} questions, a guess claimed from P ≥ {DOUBT_BELOW:g}):\n\n{table_markdown(table)}")
+
+
 BEGIN = "<!-- assumed-beta table: written by `python -m prefstudy sessions assumed-beta`; do not edit -->"
 END = "<!-- end of the assumed-beta table -->"
 
