@@ -185,11 +185,12 @@ def test_a_participant_answers_ten_queries(voila):
         page.goto(url + f"?config=configs/smoke.yaml&session={session_id}", timeout=120_000)
         wait_for_step(page, "finished")
         assert page.get_by_role("button", name="Save my answers").count() == 0 and page.get_by_role("button", name="Finish").count() == 0
-        # the experimenter's view shows what participants never see, in a side panel in view at 1366x768
+        # the experimenter's view shows what participants never see, in a panel under the page, no path shown
         page.goto(url + f"?config=configs/smoke.yaml&session={session_id}&experimenter=1", timeout=120_000)
         wait_for_step(page, "finished")
         panel = page.locator(".experimenter")
-        assert session_id in panel.inner_text() and "file:" in panel.inner_text() and "chosen by: information gain" in panel.inner_text()
+        assert session_id in panel.inner_text() and "chosen by: information gain" in panel.inner_text()
+        assert str(ROOT) not in page.inner_text("body") and str(data) not in page.inner_text("body")  # no path of the machine
         box = panel.bounding_box()
         assert box["x"] + box["width"] <= 1366 and box["y"] < 768
         assert page.locator("table.answers tr").count() == 11  # a header and the ten answers with their times

@@ -19,7 +19,7 @@ from ..data.posterior import posterior_from_log, session_map
 
 # The guess is claimed only when the posterior gives it at least this. Under the page's default
 # assumed β (0.5) the assumed-β table of docs/study_with_people.md then has every claimed guess of a
-# β = 10 user right, 85% of a β = 1 user's, and a random clicker told "I could not tell" 2 times in 3.
+# β = 10 user right, 82% of a β = 1 user's, and a random clicker told "I could not tell" 2 times in 3.
 DOUBT_BELOW = 0.5
 ALTERNATIVES = 3  # the most probable preferences a doubtful reveal lists
 
