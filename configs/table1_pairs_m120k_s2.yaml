@@ -28,3 +28,4 @@ training:
   max_epochs: 20
   patience: 200
   seed: 2
+  checkpoint_every_s: 60  # a checkpoint a minute, not at every evaluation (7% of a run at batch 1024): a resumed run ends the same
