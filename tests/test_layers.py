@@ -114,12 +114,15 @@ def test_every_function_fits_in_the_head():
 
 # Classes of 60 lines or longer that are not split yet, each with why; the test below fails when one
 # of them is split (take it off the list) or another grows this long (split it).
+# learning/model.py is a training source: splitting its classes changes the training code's hash, and
+# every Table I checkpoint would then be another run's; they are split once that sweep is done
+TRAINING_SOURCE = "a torch module of a training source (see above)"
 LONG_CLASSES = {
     "prefstudy/chain/stages.py:Stage": "the stage's open/finish protocol; not split yet",
     "prefstudy/core/config.py:TrainingConfig": "a config dataclass: one field and its prose per key",
-    "prefstudy/learning/model.py:TrajectoryEncoder": "a torch module (learning/ is another engineer's)",
-    "prefstudy/learning/model.py:PreferenceNet": "a torch module (learning/ is another engineer's)",
-    "prefstudy/learning/model.py:CompositionalPreferenceNet": "a torch module (learning/ is another engineer's)",
+    "prefstudy/learning/model.py:TrajectoryEncoder": TRAINING_SOURCE,
+    "prefstudy/learning/model.py:PreferenceNet": TRAINING_SOURCE,
+    "prefstudy/learning/model.py:CompositionalPreferenceNet": TRAINING_SOURCE,
     "prefstudy/planning/planner.py:SymKPlanner": "the planner's process protocol; not split yet",
     "prefstudy/session/model_process.py:ModelLink": "the model process's connection protocol; not split yet",
 }
