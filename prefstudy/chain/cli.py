@@ -45,7 +45,8 @@ def _parser() -> argparse.ArgumentParser:
                           help="export: every complete, valid session to one CSV; page: the notebook Voila serves; "
                                "serve: that notebook served (make session): storyboards drawn ahead, one shared model process, Voila")
     sessions.add_argument("--config", type=Path, help="the study (export; page: its consent text is checked)")
-    sessions.add_argument("--out", type=Path, help="the file to write (export: default data/<config>/sessions.csv)")
+    sessions.add_argument("--out", type=Path, help="the file to write (export: default data/<config>/sessions.csv; the skipped "
+                          "sessions, each with its reason, go beside it as <stem>.skipped.csv)")
     sessions.add_argument("--include-incomplete", action="store_true",
                           help="export: the incomplete sessions too (column complete tells them apart)")
     sessions.add_argument("--include-experimenter", action="store_true", help="export: the experimenter's sessions too")
@@ -73,8 +74,11 @@ def _sessions(args: argparse.Namespace) -> None:
 
         if args.config is None:
             raise PrefstudyError("sessions export: give the study's --config (e.g. configs/default.yaml)")
+        from ..session.export import skipped_path
+
         out, counts = export_sessions(load_config(args.config), args.out, args.include_incomplete, args.include_experimenter)
-        print(f"wrote {out}: " + ", ".join(f"{n} {what}" for what, n in counts.items()))
+        print(f"wrote {out}: " + ", ".join(f"{n} {what}" for what, n in counts.items())
+              + f"; the skipped sessions, each with its reason: {skipped_path(out)}")
         return
     from ..session.page import consent_html, write_participant_notebook
 

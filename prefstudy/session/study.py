@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..core.artifacts import atomic_write_text, folder_snapshot_hash
+from ..core.artifacts import folder_snapshot_hash
 from ..core.config import NOT_STUDY_KEYS, STUDY_SECTIONS
 from ..core.errors import ArtifactError
 from ..data.posterior import sequence_log_posterior, session_map
@@ -303,38 +303,53 @@ def evaluate_sessions(config, folder: Path, draws: int = 1000, include_experimen
     return SessionScores(found, pd.DataFrame(evaluate(context, predicted, None, "exact posterior (people)", config.seed, draws)))
 
 
-EXPORT_COLUMNS = ["session", "mode", "complete", "query", "A", "B", "left", "answer", "asked_at", "answered_at",
-                  "stated_preference", "revealed_preference", "reveal_answer", "assumed_beta", "strategy", "episode"]
+def skipped_rows(found: SessionSet, folder: Path, include_incomplete: bool) -> list[dict]:
+    """One row per session of ``found`` the export leaves out (:data:`~prefstudy.session.export.SKIPPED_COLUMNS`):
+    the file, the session, the reason (refused, incomplete, experimenter) and what to do about it."""
+    rows = []
+    files = sorted(Path(folder).glob("*.json")) if Path(folder).is_dir() else []
+    for line in found.refused:
+        path = next((p for p in files if line.startswith(f"{p}: ")), None)
+        rows.append({"file": str(path or ""), "session": path.stem if path else "", "reason": "refused",
+                     "detail": line[len(f"{path}: "):] if path else line})
+    for session in () if include_incomplete else found.incomplete:
+        told = (f"{len(session.answers)} of {session.queries_total} answers" if not session.complete
+                else "every answer, but no stated preference")
+        rows.append({"file": str(Path(folder) / f"{session.session_id}.json"), "session": session.session_id,
+                     "reason": "incomplete", "detail": f"{told}; --include-incomplete exports it"})
+    for session in found.experimenter:
+        rows.append({"file": str(Path(folder) / f"{session.session_id}.json"), "session": session.session_id,
+                     "reason": "experimenter", "detail": "opened with ?experimenter=1; --include-experimenter exports it"})
+    return sorted(rows, key=lambda row: row["file"])
 
 
 def export_sessions(config, out: Path | None = None, include_incomplete: bool = False,
                     include_experimenter: bool = False) -> tuple[Path, dict[str, int]]:
-    """The study's sessions, one row per answer, to a CSV (default ``data/<config>/sessions.csv``),
-    written atomically: the scored ones, and the incomplete ones too when asked (the
-    ``complete`` column tells them apart). Refused sessions are listed on stderr.
+    """The study's sessions, one row per answer (:data:`~prefstudy.session.export.COLUMNS`), to a
+    CSV (default ``data/<config>/sessions.csv``), written atomically: the scored ones, and the
+    incomplete ones too when asked (the ``complete`` column tells them apart). Each session
+    left out is named with its reason, one line each on stderr and one row each in the
+    companion ``<out stem>.skipped.csv`` beside it (written even when empty, so an old one never
+    stays); so is each browser time that cannot be read (its ``decision_s`` left empty).
 
     Returns:
         (the file written, how many sessions were exported and how many skipped, by reason).
     """
     from ..core.artifacts import data_root
+    from .export import SKIPPED_COLUMNS, export_table, say_skipped, skipped_path, write_csv
 
+    folder = data_root() / config.name / "sessions"
     _, _, problem = _study_checks(config, stage_folders(config))
-    found = load_sessions(data_root() / config.name / "sessions", problem, include_experimenter)
-    for line in found.refused:
-        print(f"refused: {line}", file=sys.stderr)
+    found = load_sessions(folder, problem, include_experimenter)
     sessions = [*found.scored, *(found.incomplete if include_incomplete else ())]
-    rows = [{"session": s.session_id, "mode": s.mode, "complete": s.complete and s.stated_preference is not None,
-             "query": a["query"], "A": a["pair"][0], "B": a["pair"][1], "left": a.get("left"), "answer": a["answer"],
-             "asked_at": a["asked_at"], "answered_at": a["answered_at"], "stated_preference": s.stated_preference,
-             "revealed_preference": s.revealed_preference, "reveal_answer": s.reveal_answer,
-             "assumed_beta": s.assumed_beta, "strategy": s.strategy, "episode": s.episode}
-            for s in sorted(sessions, key=lambda s: s.session_id) for a in s.answers]
+    table, notes = export_table([(s, folder / f"{s.session_id}.json") for s in sessions])
+    skipped = skipped_rows(found, folder, include_incomplete)
     out = Path(out) if out is not None else data_root() / config.name / "sessions.csv"
-    try:
-        atomic_write_text(out, pd.DataFrame(rows, columns=EXPORT_COLUMNS).to_csv(index=False))
-    except OSError as error:
-        raise ArtifactError(f"{out}: the export cannot be written ({error.strerror or error}); "
-                            "give a writable file with --out") from None
+    write_csv(out, table, "export")
+    write_csv(skipped_path(out), pd.DataFrame(skipped, columns=SKIPPED_COLUMNS), "list of skipped sessions")
+    say_skipped(skipped)
+    for line in notes:
+        print(f"note: {line}", file=sys.stderr)
     counts = {"exported": len(sessions), "skipped incomplete": 0 if include_incomplete else len(found.incomplete),
               "skipped experimenter": len(found.experimenter), "skipped refused": len(found.refused)}
     return out, counts
