@@ -2,7 +2,7 @@
 each on their own computer?
 
     .venv/bin/python benchmarks/bench_server.py [--participants 1,5,20,50] [--conditions idle,hog]
-        [--reading 3,8] [--pool 0] [--refill 600] [--server-cpu 1] [--client-cpu 0] [--assets browser]
+        [--reading 3,8] [--arrivals 0] [--pool 0] [--refill 600] [--server-cpu 1] [--client-cpu 0] [--assets browser]
         [--config configs/default.yaml]
 
 Needs the run's artifacts (stages 01–03 of the config). For each N and condition, a fresh page
@@ -11,7 +11,7 @@ drawn ahead, one model process, Voilà with a pool of kernels started ahead: ``-
 N), pinned to core ``--server-cpu``; its kernels write their own timings
 (:mod:`prefstudy.session.kernel_timing`). N protocol-level participants (tests/voila_client.py:
 the page's websocket messages, no browser) in this process, pinned to ``--client-cpu``, arrive
-at once once the pool is ready; each fetches the page and the static files a browser fetches
+once the pool is ready, at once or evenly over ``--arrivals`` seconds; each fetches the page and the static files a browser fetches
 (``--assets browser``: the list one Chromium visit asks for, made first; ``none``: the HTML only),
 presses consent and start at once, then answers every question ``--reading`` seconds after it
 arrives (``3,8``: drawn uniformly, a person reading two plans), states a preference, finishes.
@@ -49,7 +49,7 @@ from bench_session import warm_pool  # noqa: E402
 
 from prefstudy.core.artifacts import data_root  # noqa: E402
 from prefstudy.core.config import load_config  # noqa: E402
-from prefstudy.session.kernel_timing import read_timings, timing_environment  # noqa: E402
+from prefstudy.session.kernel_timing import read_timings, sessions_timed, timing_environment  # noqa: E402
 from prefstudy.session.page import write_participant_notebook  # noqa: E402
 from prefstudy.session.serving import draw_page_storyboards, page_server  # noqa: E402
 from tests.test_browser import CHROMIUM, free_port  # noqa: E402
@@ -120,31 +120,6 @@ def browser_assets(notebook: Path, config: str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(paths))
 
 
-def kernel_clicks(records: dict[int, list[dict]]) -> dict[str, list[dict]]:
-    """Per session: each click's kernel records joined: ``{"query", "sent", "handled", "out"}``
-    (a click's message sent by the participant, its handling started, the next screen's state
-    handed to IOPub), plus the visitor's arrival and the first state (``{"visitor", "first"}``)."""
-    sessions: dict[str, list[dict]] = {}
-    for lines in records.values():
-        session, visitor, pending, joined = None, None, None, []
-        for line in lines:
-            if line["event"] == "visitor":
-                visitor = line["t"]
-            elif line["event"] == "click" and line.get("event_name") == "click":
-                pending = line
-            elif line["event"] == "state":
-                if session is None:
-                    session = line["session"]
-                    joined.append({"visitor": visitor, "first": line["t"]})
-                if pending is not None:
-                    joined.append({"step": line["step"], "query": line["query"], "sent": pending["sent"],
-                                   "handled": pending["t"], "out": line["t"]})
-                    pending = None
-        if session is not None:
-            sessions[session] = joined
-    return sessions
-
-
 def percentiles(values: list[float]) -> tuple[float, float, int]:
     """(median, 95th percentile, n) of the finite values (NaN, NaN, 0 for none)."""
     finite = [v for v in values if np.isfinite(v)]
@@ -174,7 +149,7 @@ def one_round(args, notebook: Path, n: int, condition: str, assets: tuple[str, .
         client_before = time.process_time()
         with hog_on(args.server_cpu) if condition == "hog" else contextlib.nullcontext():
             start_cpu, load = cpu_seconds(server_processes(server.pids())), os.getloadavg()
-            visits = asyncio.run(run_protocol_participants(participants))
+            visits = asyncio.run(run_protocol_participants(participants, args.arrivals / max(n - 1, 1)))
             procs = server_processes(server.pids())
             end_cpu = cpu_seconds(procs)
         affinity = {part: sorted(p.cpu_affinity()) for _, (part, p) in list(procs.items())[:3]}
@@ -182,25 +157,21 @@ def one_round(args, notebook: Path, n: int, condition: str, assets: tuple[str, .
         block.__exit__(None, None, None)
     used = {part: sum(end_cpu.get(pid, 0.0) - start_cpu.get(pid, 0.0) for pid, (kind, _) in procs.items() if kind == part)
             for part in ("voila", "kernel", "model")}
-    records = kernel_clicks(read_timings(timing))
+    records = sessions_timed(read_timings(timing))
     shutil.rmtree(timing, ignore_errors=True)
-    return {"n": n, "condition": condition, "pool": pool, "visits": visits, "kernel": records, "cpu": used,
+    return {"n": n, "condition": condition, "pool": pool, "arrivals": args.arrivals, "visits": visits, "kernel": records, "cpu": used,
             "client_cpu": time.process_time() - client_before, "prestart": prestart, "load": load, "affinity": affinity}
 
 
 def figures(result: dict) -> dict:
     """The round's medians and 95th percentiles (see the module's docstring) and CPU per participant."""
     visits, n = result["visits"], result["n"]
-    answers = [c for s in result["kernel"].values() for c in s
-               if "out" in c and (c["step"] == "state" or (c["step"] == "query" and c["query"] >= 2))]
-    start = {s: [c for c in clicks if "out" in c][:2] for s, clicks in result["kernel"].items()}
-    first = {s: clicks[0] for s, clicks in result["kernel"].items()}
-    page_build = [f["first"] - f["visitor"] if f["visitor"] else float("nan") for f in first.values()]
-    kernel_q1 = [build + sum(c["out"] - c["handled"] for c in start[s]) for s, build in zip(first, page_build)]
+    answers = [c for timed in result["kernel"] for c in timed.screens if c.answer]
+    kernel_q1 = [timed.page_build_s + sum(c.kernel_s for c in timed.screens[:2]) for timed in result["kernel"]]
     cpu = sum(result["cpu"].values())
     return {
-        "kernel": percentiles([c["out"] - c["handled"] for c in answers]),
-        "path": percentiles([c["out"] - c["sent"] for c in answers if c["sent"] is not None]),
+        "kernel": percentiles([c.kernel_s for c in answers]),
+        "path": percentiles([c.out - c.sent for c in answers if c.sent is not None]),
         "round_trip": percentiles([c.round_trip_s for v in visits for c in v.clicks if c.step == "query"]),
         "first_query": percentiles([v.first_query_s for v in visits]),
         "page": percentiles([v.page_s for v in visits]),
@@ -217,7 +188,7 @@ def report(result: dict, f: dict) -> None:
         median, p95, count = triple
         return f"median {median:.3f} s, p95 {p95:.3f} s (n = {count})"
 
-    print(f"N = {result['n']}, {result['condition']} (pool {result['pool']}; load average before {result['load'][0]:.2f}; "
+    print(f"N = {result['n']}, {result['condition']} (pool {result['pool']}, arriving over {result['arrivals']:g} s; load average before {result['load'][0]:.2f}; "
           f"affinity {result['affinity']}): {f['finished']} of {result['n']} sessions finished, {len(f['problems'])} problems"
           + "".join(f"\n    {p}" for p in f["problems"][:5]))
     print(f"  per click: kernel {ms(f['kernel'])}; sent -> out of the kernel {ms(f['path'])}; client round trip {ms(f['round_trip'])}")
@@ -227,11 +198,12 @@ def report(result: dict, f: dict) -> None:
 
 
 def table(rows: list[tuple[dict, dict]]) -> None:
-    print("\n| N | condition | click, kernel: median / p95 | click, client round trip: median / p95 | URL -> question 1: median / p95 "
+    print("\n| N | arriving | condition | click, kernel: median / p95 | click, client round trip: median / p95 | URL -> question 1: median / p95 "
           "| server CPU per participant | finished |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for result, f in rows:
-        print(f"| {result['n']} | {result['condition']} | {f['kernel'][0]:.3f} / {f['kernel'][1]:.3f} s | {f['round_trip'][0]:.3f} / "
+        arriving = "at once" if not result["arrivals"] else f"over {result['arrivals']:g} s"
+        print(f"| {result['n']} | {arriving} | {result['condition']} | {f['kernel'][0]:.3f} / {f['kernel'][1]:.3f} s | {f['round_trip'][0]:.3f} / "
               f"{f['round_trip'][1]:.3f} s | {f['first_query'][0]:.2f} / {f['first_query'][1]:.2f} s | {f['cpu']:.2f} s "
               f"(+{f['prestart']:.1f} s pre-start) | {f['finished']}/{result['n']} |")
     for result, f in rows:
@@ -246,6 +218,7 @@ def main() -> None:
     parser.add_argument("--participants", default="1,5,20,50")
     parser.add_argument("--conditions", default="idle,hog")
     parser.add_argument("--reading", default="3,8", help="seconds before each answer: a number, or LOW,HIGH for a uniform draw")
+    parser.add_argument("--arrivals", type=float, default=0.0, help="seconds over which the participants arrive (0: at once)")
     parser.add_argument("--pool", type=int, default=0, help="kernels Voilà pre-starts; 0: as many as participants")
     parser.add_argument("--refill", type=float, default=600.0, help="seconds before a taken pre-started kernel is replaced")
     parser.add_argument("--server-cpu", type=int, default=1)

@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from prefstudy.core.artifacts import data_root  # noqa: E402
 from prefstudy.core.config import load_config  # noqa: E402
+from prefstudy.session.kernel_timing import read_timings, sessions_timed, timing_environment  # noqa: E402
 from prefstudy.session.page import write_participant_notebook  # noqa: E402
 from prefstudy.session.serving import draw_page_storyboards, page_server  # noqa: E402
 from tests.participant_driver import Participant, cpu_hogs, expected_storyboards, run_participants, study_of  # noqa: E402
@@ -208,6 +209,16 @@ def summary(name: str, values: list[float]) -> str:
             f"(n = {len(measured)}{missing})")
 
 
+def server_side(timing: Path, sessions: set[str]) -> str:
+    """The server's side of the visits of ``sessions``, from the page kernels' own timings: each
+    answer's click handled -> the next question's message out of the kernel, and a pre-started
+    kernel's visitor -> the consent screen out."""
+    timed = [t for t in sessions_timed(read_timings(timing)) if t.session in sessions]
+    clicks = [s.kernel_s for t in timed for s in t.screens if s.answer]
+    return (summary("server side (the kernel's own): click -> next question out", clicks) + "; "
+            + summary("visitor -> consent screen out", [t.page_build_s for t in timed]))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--participants", type=int, default=1)
@@ -236,7 +247,9 @@ def main() -> None:
     folder = Path(tempfile.mkdtemp())
     served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", folder / "09_query_session.ipynb")
     port = free_port()
-    server_block = page_server(served, port, args.pool, cwd=ROOT, refill_s=args.refill)
+    timing = folder / "kernel-timing"  # the kernels' own timings: the server's side of each click, apart from the browser's
+    server_block = page_server(served, port, args.pool, env={**os.environ, **timing_environment(timing)}, cwd=ROOT,
+                               refill_s=args.refill)
     server = server_block.__enter__()  # left in the finally below
     url = f"http://127.0.0.1:{port}/?config={args.config}"
     material = study_of(data, study)
@@ -269,6 +282,7 @@ def main() -> None:
             print("  " + summary("URL -> consent", [v.to_consent_s for v in visits]))
             print("  " + summary("URL -> question 1", [v.to_first_query_s for v in visits]) + "  (target: 5 s)")
             print("  " + summary("click -> next question", [c for v in visits for c in v.clicks_s]) + "  (target: 1 s)")
+            print("  " + server_side(timing, {v.session for v in visits}))
             print("  CPU seconds per participant: " + ", ".join(f"{g} {np.median([c.get(g, 0.0) for c in cpu]):.1f}" for g in ("server", "browsers"))
                   + "; the busiest 10 s: " + ", ".join(f"{g} {np.median([c.get(g, 0.0) for c in peak]):.2f}" for g in ("server", "browsers"))
                   + f" of {os.cpu_count()} cores")

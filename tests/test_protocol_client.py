@@ -5,7 +5,6 @@ per screen it met: so the benchmark cannot silently measure nothing. On stages 0
 smoke study (all the page reads)."""
 
 import asyncio
-import json
 import os
 from pathlib import Path
 
@@ -31,7 +30,7 @@ def smoke_page_data(tmp_path_factory):
 
 def test_a_protocol_participant_completes_a_session_and_the_kernel_times_every_screen(smoke_page_data, tmp_path):
     from prefstudy.session.files import read_session
-    from prefstudy.session.kernel_timing import read_timings, timing_environment
+    from prefstudy.session.kernel_timing import read_timings, sessions_timed, timing_environment
     from prefstudy.session.page import write_participant_notebook
     from prefstudy.session.serving import page_server
     from tests.test_browser import free_port
@@ -53,10 +52,12 @@ def test_a_protocol_participant_completes_a_session_and_the_kernel_times_every_s
         preferred = {"A": answer["pair"][0], "B": answer["pair"][1]}.get(answer["answer"])
         assert int(click.shown[0]) == answer["left"]  # the question it saw is the one recorded
         assert (preferred is None) if click.pressed == BUTTONS["none"] else preferred == int(click.shown[sides[click.pressed]])
-    (records,) = [r for r in read_timings(tmp_path / "timing").values() if any(x.get("session") == visit.session for x in r)]
-    states = [(r["step"], r["query"]) for r in records if r["event"] == "state"]
+    records = read_timings(tmp_path / "timing")
+    (mine,) = [r for r in records.values() if any(x.get("session") == visit.session for x in r)]
+    states = [(r["step"], r["query"]) for r in mine if r["event"] == "state"]
     assert states == [("consent", None), ("instructions", None), *((("query", q)) for q in range(1, 11)), ("state", None),
                       ("reveal", None), ("finished", None)]
-    clicks = [r for r in records if r["event"] == "click" and r["event_name"] == "click"]
-    assert len(clicks) == len(visit.clicks) and all(0 <= c["t"] - c["sent"] < 60 for c in clicks)
-    assert json.loads(json.dumps(records))  # plain JSON, as the benchmark reads it
+    (timed,) = [t for t in sessions_timed(records) if t.session == visit.session]  # what the benchmark reads
+    assert [(s.step, s.query) for s in timed.screens] == states[1:]  # every click joined to the screen it led to
+    assert sum(s.answer for s in timed.screens) == record.queries_total
+    assert all(0 <= s.kernel_s < 60 and s.handled - 60 < s.sent <= s.handled for s in timed.screens)

@@ -15,7 +15,8 @@ With it, each kernel appends one JSON object a line to ``<folder>/kernel-<pid>.j
 - ``{"event": "visitor", "t": s}``: a pre-started kernel's visitor arrived (Voilà's
   ``wait_for_request`` returned); ``{"event": "cell", "t0": s, "t1": s}``: a notebook cell ran.
 
-Times are Unix seconds (``time.time()``). :func:`read_timings` reads a folder back.
+Times are Unix seconds (``time.time()``). :func:`read_timings` reads a folder back, and
+:func:`sessions_timed` joins each click to the screen it led to.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import os
 import re
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 TIMING_ENV = "PREFSTUDY_KERNEL_TIMING"
@@ -171,3 +173,69 @@ def read_timings(folder: Path) -> dict[int, list[dict]]:
                 continue
         records[int(path.stem.removeprefix("kernel-"))] = lines
     return records
+
+
+@dataclass(frozen=True)
+class ScreenTiming:
+    """One click and the screen it led to, in one kernel's records (Unix seconds).
+
+    Attributes:
+        step, query: the new screen (``query`` for a question, else None).
+        sent: the participant's send of the click (its ``date`` header; None without one).
+        handled: the kernel starts handling the click. out: the new screen's state leaves the kernel.
+    """
+
+    step: str
+    query: int | None
+    sent: float | None
+    handled: float
+    out: float
+
+    @property
+    def kernel_s(self) -> float:
+        """The kernel's own time: the click handled -> the new screen's message out."""
+        return self.out - self.handled
+
+    @property
+    def answer(self) -> bool:
+        """Whether the click answered a question (its new screen is the next question, or the
+        own-preference screen after the last one)."""
+        return self.step == "state" or (self.step == "query" and (self.query or 0) >= 2)
+
+
+@dataclass(frozen=True)
+class SessionTiming:
+    """One session's timings in its kernel: the visitor's arrival at a pre-started kernel
+    (None for a kernel started for them), the first screen's state out, and every click's."""
+
+    session: str
+    visitor: float | None
+    first: float
+    screens: tuple[ScreenTiming, ...]
+
+    @property
+    def page_build_s(self) -> float:
+        """The visitor's arrival -> the first screen out (NaN for a kernel started for them)."""
+        return float("nan") if self.visitor is None else self.first - self.visitor
+
+
+def sessions_timed(records: dict[int, list[dict]]) -> list[SessionTiming]:
+    """The sessions in :func:`read_timings`'s records: each click joined to the next page state
+    its kernel sent."""
+    found = []
+    for lines in records.values():
+        session, visitor, first, pending, screens = None, None, float("nan"), None, []
+        for line in lines:
+            if line["event"] == "visitor":
+                visitor = line["t"]
+            elif line["event"] == "click" and line.get("event_name") == "click":
+                pending = line
+            elif line["event"] == "state":
+                if session is None:
+                    session, first = line["session"], line["t"]
+                if pending is not None:
+                    screens.append(ScreenTiming(line["step"], line["query"], pending["sent"], pending["t"], line["t"]))
+                    pending = None
+        if session is not None:
+            found.append(SessionTiming(session, visitor, first, tuple(screens)))
+    return found
