@@ -121,6 +121,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_training.py
 	$(PY) benchmarks/bench_active.py
 	$(PY) benchmarks/bench_session.py
+	$(PY) benchmarks/bench_server.py
 
 # Regenerate environment.lock from requirements.in (with the uv that make env installs).
 lock:

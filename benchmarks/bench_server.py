@@ -133,8 +133,9 @@ def one_round(args, notebook: Path, n: int, condition: str, assets: tuple[str, .
     pool = args.pool or n
     port = free_port()
     os.sched_setaffinity(0, {args.server_cpu})  # Voilà, the model process and every kernel inherit it
+    log = open(timing / "voila.log", "wb")  # Voilà's own lines, told when a visit met a problem
     try:
-        block = page_server(notebook, port, pool, env=env, cwd=ROOT, refill_s=args.refill)
+        block = page_server(notebook, port, pool, env=env, cwd=ROOT, refill_s=args.refill, output=log)
         server = block.__enter__()
     finally:
         os.sched_setaffinity(0, {args.client_cpu})
@@ -155,12 +156,16 @@ def one_round(args, notebook: Path, n: int, condition: str, assets: tuple[str, .
         affinity = {part: sorted(p.cpu_affinity()) for _, (part, p) in list(procs.items())[:3]}
     finally:
         block.__exit__(None, None, None)
+        log.close()
     used = {part: sum(end_cpu.get(pid, 0.0) - start_cpu.get(pid, 0.0) for pid, (kind, _) in procs.items() if kind == part)
             for part in ("voila", "kernel", "model")}
     records = sessions_timed(read_timings(timing))
+    errors = [line for line in (timing / "voila.log").read_text(errors="replace").splitlines()
+              if any(word in line for word in ("Error", "Traceback", "[E ", "[W "))]
     shutil.rmtree(timing, ignore_errors=True)
     return {"n": n, "condition": condition, "pool": pool, "arrivals": args.arrivals, "visits": visits, "kernel": records, "cpu": used,
-            "client_cpu": time.process_time() - client_before, "prestart": prestart, "load": load, "affinity": affinity}
+            "client_cpu": time.process_time() - client_before, "prestart": prestart, "load": load, "affinity": affinity,
+            "server_errors": errors}
 
 
 def figures(result: dict) -> dict:
@@ -190,7 +195,8 @@ def report(result: dict, f: dict) -> None:
 
     print(f"N = {result['n']}, {result['condition']} (pool {result['pool']}, arriving over {result['arrivals']:g} s; load average before {result['load'][0]:.2f}; "
           f"affinity {result['affinity']}): {f['finished']} of {result['n']} sessions finished, {len(f['problems'])} problems"
-          + "".join(f"\n    {p}" for p in f["problems"][:5]))
+          + "".join(f"\n    {p}" for p in f["problems"][:5])
+          + ("".join(f"\n    Voilà: {line[:300]}" for line in result["server_errors"][-8:]) if f["problems"] else ""))
     print(f"  per click: kernel {ms(f['kernel'])}; sent -> out of the kernel {ms(f['path'])}; client round trip {ms(f['round_trip'])}")
     print(f"  URL -> question 1, no reading: {ms(f['first_query'])} (the HTML {ms(f['page'])}); the kernel's part {ms(f['kernel_q1'])}")
     print(f"  server CPU per participant during the visits {f['cpu']:.2f} s (" + ", ".join(f"{k} {v:.2f}" for k, v in f["cpu_parts"].items())

@@ -209,9 +209,11 @@ class ProtocolParticipant:
         client = AsyncHTTPClient()
         reply = await client.fetch(HTTPRequest(self.url, request_timeout=PAGE_S, connect_timeout=PAGE_S))
         self.visit.page_s = time.time() - self.visit.started
-        found = re.search(r'"kernelId": "([0-9a-f-]+)"', reply.body.decode("utf-8", "replace"))
+        body = reply.body.decode("utf-8", "replace")
+        found = re.search(r'"kernelId": "([0-9a-f-]+)"', body)
         if found is None:
-            self.visit.problems.append("the page names no kernel")
+            said = " ".join(re.sub(r"<[^>]+>", " ", re.sub(r"(?s)<(script|style).*?</\1>", " ", body)).split())
+            self.visit.problems.append(f"the page names no kernel (HTTP {reply.code}, {len(body)} characters: {said[:300]!r})")
             return None
         self.visit.kernel = found.group(1)
         await self._assets(client)
