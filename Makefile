@@ -112,7 +112,10 @@ browser:
 	@command -v chromium >/dev/null || { echo "chromium is missing: installing Debian's chromium for the browser tests (apt-get)"; \
 		$(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium >/dev/null; }
 
-test: browser lint unit nbval
+# The unit tests keep about one core busy; nbval runs beside them on the other (their files are
+# apart: nbval's in runs/nbval-*, the unit tests' in temporary folders), each one's output printed whole when it ends.
+test: browser lint
+	@$(MAKE) --no-print-directory -j2 --output-sync=target unit nbval
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_planning.py configs/default.yaml

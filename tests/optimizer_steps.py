@@ -13,6 +13,7 @@ from torch.optim.optimizer import register_optimizer_step_post_hook
 
 HOOKS = Path(__file__).resolve().parent / "hooks"  # its sitecustomize.py hooks every process started with it
 FOLDER_ENV = "PREFSTUDY_TEST_FIRST_STEPS"
+STEP_SLEEP_ENV = "PREFSTUDY_TEST_STEP_SLEEP_S"
 
 
 @contextlib.contextmanager
@@ -37,6 +38,13 @@ def first_steps_env(env: dict, folder: Path) -> dict:
     folder.mkdir(parents=True, exist_ok=True)
     path = os.pathsep.join(p for p in (str(HOOKS), env.get("PYTHONPATH", "")) if p)
     return {**env, "PYTHONPATH": path, FOLDER_ENV: str(folder)}
+
+
+def slowed_env(env: dict, seconds: float) -> dict:
+    """``env`` for a subprocess whose every Python process sleeps ``seconds`` after each optimiser
+    step (a kill meant to land mid-training then does, however idle the machine)."""
+    path = os.pathsep.join(p for p in (str(HOOKS), env.get("PYTHONPATH", "")) if p)
+    return {**env, "PYTHONPATH": path, STEP_SLEEP_ENV: str(seconds)}
 
 
 def first_steps_in(folder: Path) -> list[int]:

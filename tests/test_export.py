@@ -38,7 +38,7 @@ def page_session(config, folder: Path, seed: int, sides: list[str], stated: int 
                         config.dataset.queries, folder, np.random.default_rng(seed), consent_sha256=CONSENT_SHA)
     page.consent()
     for query, side in enumerate(sides, start=1):
-        page.mark_shown()
+        page.mark_asked()
         page.answer_side(query, side)
     if stated is not None and page.done:
         page.state(stated)
@@ -86,7 +86,7 @@ def test_each_row_gives_the_button_pressed_and_the_trajectory_preferred_when_the
     data = add_browser_times(path, {k: (shown[k].isoformat().replace("+00:00", "Z"),
                                         (shown[k] + timedelta(seconds=1.5 + k)).isoformat().replace("+00:00", "Z"))
                                     for k in range(len(sides) - 2)}
-                             | {len(sides) - 2: (int(shown[-2].timestamp() * 1000), None)})  # epoch ms; no click time
+                             | {len(sides) - 2: (shown[-2].isoformat(), None)})  # no click time
     rows, skipped, err = export(capsys)
     assert list(rows.columns) == EXPORT_COLUMNS and len(rows) == len(sides) and skipped.empty and err == ""
     assert rows.button.tolist() == [{"left": "A", "right": "B", "none": "none"}[s] for s in sides]  # as the participant saw them
@@ -140,17 +140,17 @@ def test_every_session_left_out_is_named_with_its_reason_on_the_terminal_and_bes
     assert set(skipped.reason) == {"refused"} and rows.session.nunique() == 4
 
 
-def test_a_browser_time_that_cannot_be_read_is_one_line_naming_the_file_and_the_key(exported, capsys):
+def test_a_browser_time_that_cannot_be_read_refuses_its_session_naming_the_file_and_the_key(exported, capsys):
     export, folder, config = exported
-    page = page_session(config, folder, 7, ["left"] * config.dataset.queries)
-    path = folder / f"{page.session.session_id}.json"
-    add_browser_times(path, {0: ("yesterday", "2026-12-13T09:00:01Z"), 1: ("2026-12-13T09:00:00", "2026-12-13T09:00:01Z"),
-                             2: ("2026-12-13T09:00:00Z", "2026-12-13T09:00:02.250Z")})
-    rows, _, err = export(capsys)
-    notes = [line for line in err.splitlines() if line.startswith("note: ")]
-    assert len(notes) == 2 and all(f"{path}: key 'answers[" in line for line in notes)
-    assert "answers[0].shown_at': 'yesterday'" in notes[0] and "answers[1].shown_at'" in notes[1]  # no zone: another clock
-    assert rows.decision_s.iloc[:2].isna().all() and rows.decision_s.iloc[2] == pytest.approx(2.25)
+    paths = []
+    for seed, shown in ((7, "yesterday"), (8, "2026-12-13T09:00:00")):  # unreadable; no zone (another clock)
+        page = page_session(config, folder, seed, ["left"] * config.dataset.queries)
+        paths.append(folder / f"{page.session.session_id}.json")
+        add_browser_times(paths[-1], {0: (shown, "2026-12-13T09:00:01Z")})
+    rows, skipped, err = export(capsys)
+    assert rows.empty and sorted(skipped.file.tolist()) == sorted(str(p) for p in paths)
+    for path in paths:
+        assert f"skipped {path}: refused: key 'answers[0].shown_at'" in err, err
 
 
 def test_the_docs_column_dictionary_names_exactly_the_columns_written():

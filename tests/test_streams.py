@@ -28,8 +28,10 @@ def test_every_stream_has_a_key_of_its_own_unless_shared_says_why():
 OUTSIDE_STREAMS = {
     ("planning/kitchen.py", "default_rng"): "the episodes' generator, from episodes.seed: its draws define every committed episode",
     ("evaluation/scaling.py", "default_rng"): "the training sample scored per scale, from the caller's seed",
-    ("session/query.py", "default_rng"): "the sides' order, from the SHA-256 of the session id: the same when a session resumes",
+    ("session/chooser.py", "default_rng"): "the sides' order, from the SHA-256 of the session id: the same when a session resumes",
+    ("session/page.py", "default_rng"): "a new session's id: from the OS's entropy for a participant (seed -1), from the notebook's seed in tests",
     ("data/posterior.py", "default_rng"): "a tied MAP's pick, from the SHA-256 of the sequence's key: the page and stage 06 agree",
+    ("session/assumed_beta.py", "default_rng"): "the simulated participants of the assumed-beta table, from the caller's seed",
     ("learning/train.py", "manual_seed"): "torch's initialisation and batch order have no generator argument; seeded from training.seed",
 }
 SEEDERS = {"default_rng", "SeedSequence", "manual_seed", "seed", "RandomState"}

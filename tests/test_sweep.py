@@ -14,7 +14,7 @@ import psutil
 
 from prefstudy.learning.train import load_checkpoint
 from tests.conftest import ROOT, chain_command, run_chain
-from tests.optimizer_steps import first_steps_env, first_steps_in
+from tests.optimizer_steps import first_steps_env, first_steps_in, slowed_env
 from tests.test_faults import interruptible
 
 SMOKE = ROOT / "configs/smoke.yaml"
@@ -74,7 +74,8 @@ def test_a_killed_sweep_resumes_to_the_same_numbers(chain, tmp_path):
     want = (folder / "evaluation.csv").read_bytes()
     shutil.rmtree(folder)
     args, env = chain_command(chain, "--to", "05", config=config, command="sweep")
-    sweep = subprocess.Popen(args, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    # 180 steps at 0.05 s each: the kill lands mid-training even where the steps alone take a second
+    sweep = subprocess.Popen(args, cwd=ROOT, env=slowed_env(env, 0.05), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              preexec_fn=interruptible)
     deadline = time.time() + 180
     while time.time() < deadline and not list(folder.glob("checkpoint_*.pt")):
@@ -89,7 +90,9 @@ def test_a_killed_sweep_resumes_to_the_same_numbers(chain, tmp_path):
     executing = [p for p in psutil.process_iter(["cmdline"]) if str(config) in " ".join(p.info["cmdline"] or [])]
     assert not [p for p in family + executing if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
     (checkpoint,) = folder.glob("checkpoint_*.pt")
-    saved = load_checkpoint(checkpoint)["state"]["step"]
+    saved = load_checkpoint(checkpoint)["state"]
+    assert not saved["done"], "the kill came after the end of training: nothing left to resume"
+    saved = saved["step"]
     args, env = chain_command(chain, "--to", "05", config=config, command="sweep")
     resumed = subprocess.run(args, cwd=ROOT, env=first_steps_env(env, tmp_path / "first-steps"), capture_output=True, text=True, timeout=1500)
     assert resumed.returncode == 0 and "(1/1 tasks done)" in resumed.stdout, resumed.stderr[-2000:]

@@ -9,12 +9,18 @@ import importlib.abc
 import importlib.machinery
 import os
 import sys
+import time
 
 FOLDER = os.environ.get("PREFSTUDY_TEST_FIRST_STEPS")
+# seconds slept after every optimiser step: a test that kills a run mid-training slows it, so that
+# the kill lands before its end on an idle machine too (sleeping changes no number)
+STEP_SLEEP_S = float(os.environ.get("PREFSTUDY_TEST_STEP_SLEEP_S", "0"))
 
 
 def _first_step(optimizer, args, kwargs) -> None:
-    if getattr(_first_step, "written", False):
+    if STEP_SLEEP_S:
+        time.sleep(STEP_SLEEP_S)
+    if not FOLDER or getattr(_first_step, "written", False):
         return
     _first_step.written = True
     steps = [int(state["step"]) for state in optimizer.state.values() if "step" in state]
@@ -39,5 +45,5 @@ class _HookOnImport(importlib.abc.MetaPathFinder):
         return spec
 
 
-if FOLDER:
+if FOLDER or STEP_SLEEP_S:
     sys.meta_path.insert(0, _HookOnImport())
