@@ -6,7 +6,7 @@
 
 For each setting, trains ``--epochs`` epochs of the model on the study's real data (its stages
 01-04 must be done), on one thread, from a fresh start, with the run's own schedule (an evaluation
-on a 5% validation sample every 5% of an epoch, a checkpoint at every evaluation), and records the
+on a 5% validation sample every 5% of an epoch, checkpoints as ``training.checkpoint_every_s`` says), and records the
 wall seconds of each phase (data, steps, validation, checkpoints). A whole run's wall time is then
 those seconds per epoch times the epochs that setting's grid run trained before it stopped (the grid
 table's ``epochs``): every epoch of a run costs the same, so the product is the run's wall time on
@@ -24,6 +24,7 @@ import argparse
 import dataclasses
 import os
 import platform
+import sys
 import tempfile
 from pathlib import Path
 
@@ -31,7 +32,10 @@ import pandas as pd
 import torch
 
 from prefstudy.core.config import load_config
-from prefstudy.learning.train import PHASES, GridPoint
+from prefstudy.learning.train import PHASES, GridPoint, train_one
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from table1_grid import model_inputs  # noqa: E402
 
 
 def _point(text: str) -> GridPoint:
@@ -41,24 +45,9 @@ def _point(text: str) -> GridPoint:
 
 def epoch_seconds(config_path: str, model: str, point: GridPoint, epochs: float) -> dict[str, float]:
     """Wall seconds per epoch of each phase of :data:`PHASES` for ``epochs`` epochs of ``point``."""
-    from prefstudy.chain.stages import Stage
-    from prefstudy.learning.model import pool_tensors
-    from prefstudy.learning.train import train_one
-    from prefstudy.learning.training_stage import ModelSpec, split_examples
-    from prefstudy.planning.pool import load_pool
-    from prefstudy.planning.preferences import preference_space
-
     study = load_config(config_path)
     study = dataclasses.replace(study, training=dataclasses.replace(study.training, threads=1, max_epochs=epochs, max_epochs_by_architecture={}))
-    stage = Stage.open(study, "05_train_model", variant=model)
-    spec = ModelSpec.parse(model, study.training.architecture)
-    space = preference_space(study)
-    pool = load_pool(stage.upstream_path("02_trajectory_pool", "trajectory_pool.json"))
-    dataset = stage.upstream_path("03_simulated_users", "train.npz").parent
-    targets = stage.upstream_path("04_targets_and_baselines", "baselines.csv").parent
-    train = split_examples(dataset, targets, "train", spec, space, study)
-    val = split_examples(dataset, targets, "val", spec, space, study)
-    tensors = pool_tensors(pool.trajectories, study.training.with_state)
+    _, spec, space, tensors, train, val = model_inputs(study, model)
     with tempfile.TemporaryDirectory() as folder:
         result = train_one(study, point, tensors, train, val, space.head_sizes, Path(folder) / "checkpoint.pt",
                            study.training_seed, architecture=spec.architecture)

@@ -33,17 +33,16 @@ from prefstudy.core.config import load_config
 from prefstudy.learning.train import PHASES, GridPoint
 
 
-def train_grid_point(config_path: str, model: str, point: GridPoint) -> dict:
-    """One point, in its own process (one thread): its grid-table row with the phases' seconds."""
-    os.environ.setdefault("MPLBACKEND", "agg")
+def model_inputs(study, model: str):
+    """What stage 05 trains ``model`` of ``study`` on, read from the study's stages 01-04:
+    (its stage, its ``ModelSpec``, the preference space, the pool's tensors, the train and
+    validation examples)."""
     from prefstudy.chain.stages import Stage
     from prefstudy.learning.model import pool_tensors
-    from prefstudy.learning.training_stage import ModelSpec, split_examples, train_point
+    from prefstudy.learning.training_stage import ModelSpec, split_examples
     from prefstudy.planning.pool import load_pool
     from prefstudy.planning.preferences import preference_space
 
-    study = load_config(config_path)
-    study = dataclasses.replace(study, training=dataclasses.replace(study.training, threads=1))
     stage = Stage.open(study, "05_train_model", variant=model)
     spec = ModelSpec.parse(model, study.training.architecture)
     space = preference_space(study)
@@ -52,7 +51,17 @@ def train_grid_point(config_path: str, model: str, point: GridPoint) -> dict:
     targets = stage.upstream_path("04_targets_and_baselines", "baselines.csv").parent
     train = split_examples(dataset, targets, "train", spec, space, study)
     val = split_examples(dataset, targets, "val", spec, space, study)
-    tensors = pool_tensors(pool.trajectories, study.training.with_state)
+    return stage, spec, space, pool_tensors(pool.trajectories, study.training.with_state), train, val
+
+
+def train_grid_point(config_path: str, model: str, point: GridPoint) -> dict:
+    """One point, in its own process (one thread): its grid-table row with the phases' seconds."""
+    os.environ.setdefault("MPLBACKEND", "agg")
+    from prefstudy.learning.training_stage import train_point
+
+    study = load_config(config_path)
+    study = dataclasses.replace(study, training=dataclasses.replace(study.training, threads=1))
+    stage, spec, space, tensors, train, val = model_inputs(study, model)
     _, result, row = train_point(study, spec, point, tensors, train, val, space, stage.folder)
     print(f"{point.tag}: val loss {row['val_loss']:.4f}, best epoch {row['best_epoch']}, stopped {row['epochs']}, "
           f"{row['wall_s']:.0f} s", flush=True)
