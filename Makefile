@@ -95,8 +95,10 @@ paper: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check prefstudy tests benchmarks notebooks
 
+# On both cores (pytest-xdist; the workers share one smoke chain, tests/conftest.py::smoke_chain),
+# each test sent to whichever worker is free
 unit: $(STAMP)
-	MPLBACKEND=agg $(PY) -m pytest tests -q
+	MPLBACKEND=agg $(PY) -m pytest tests -q -n 2 --dist worksteal
 
 # nbval re-executes the committed notebooks on a data folder of its own and draws into runs/: never
 # over the user's reproduced data/ or the committed figures (make reproduce stays fresh after it).
@@ -112,8 +114,8 @@ browser:
 	@command -v chromium >/dev/null || { echo "chromium is missing: installing Debian's chromium for the browser tests (apt-get)"; \
 		$(SUDO) apt-get update -qq && DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium >/dev/null; }
 
-# The unit tests keep about one core busy; nbval runs beside them on the other (their files are
-# apart: nbval's in runs/nbval-*, the unit tests' in temporary folders), each one's output printed whole when it ends.
+# nbval runs beside the unit tests (their files are apart: nbval's in runs/nbval-*, the unit
+# tests' in temporary folders), each one's output printed whole when it ends.
 test: browser lint
 	@$(MAKE) --no-print-directory -j2 --output-sync=target unit nbval
 

@@ -1,3 +1,5 @@
+import fcntl
+import json
 import os
 import shutil
 import subprocess
@@ -74,12 +76,32 @@ PLANNER_CACHE = ROOT / "tests/fixtures/planner_cache"
 @pytest.fixture(scope="session")
 def smoke_chain(tmp_path_factory):
     """The whole smoke chain, run once per test session (treat it as read-only), on the committed
-    planner cache of its problems (:data:`PLANNER_CACHE`)."""
-    tmp = tmp_path_factory.mktemp("chain")
+    planner cache of its problems (:data:`PLANNER_CACHE`): (its folder, the run's completed process).
+
+    Under pytest-xdist the workers share one run: the first to need it runs it under a lock in the
+    session's common temporary folder, the others wait for it and read its recorded output.
+    """
+    if "PYTEST_XDIST_WORKER" not in os.environ:  # one process
+        tmp = tmp_path_factory.mktemp("chain")
+        return tmp, _run_smoke_chain(tmp)
+    shared = tmp_path_factory.getbasetemp().parent  # common to the workers of this session
+    tmp, record = shared / "chain", shared / "chain.json"
+    with open(shared / "chain.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not record.exists():
+            shutil.rmtree(tmp, ignore_errors=True)  # a worker whose run failed left it: run it again
+            tmp.mkdir()
+            first = _run_smoke_chain(tmp)
+            record.write_text(json.dumps({"args": first.args, "returncode": first.returncode,
+                                          "stdout": first.stdout, "stderr": first.stderr}))
+    return tmp, subprocess.CompletedProcess(**json.loads(record.read_text()))
+
+
+def _run_smoke_chain(tmp: Path) -> subprocess.CompletedProcess:
     shutil.copytree(PLANNER_CACHE, tmp / "data/planner_cache")
     first = run_chain(tmp)
     assert first.returncode == 0, first.stderr[-3000:]
-    return tmp, first
+    return first
 
 
 @pytest.fixture

@@ -520,6 +520,44 @@ def test_a_kernel_death_is_named_as_such(tmp_path):
     assert "did not start" not in str(raised.value) and str(tmp_path / "out.ipynb") in str(raised.value)
 
 
+def test_a_cell_past_the_cell_timeout_is_named_with_the_fix(tmp_path):
+    """A cell that outruns ``--cell-timeout`` is one line naming the timeout and the option that
+    lifts it, not nbclient's traceback (whose last line is a row of dashes)."""
+    import nbformat
+
+    from prefstudy.chain.runner import execute_stage
+    from prefstudy.core.errors import PrefstudyError
+
+    notebook = nbformat.v4.new_notebook(cells=[
+        nbformat.v4.new_code_cell("config = ''", metadata={"tags": ["parameters"]}),
+        nbformat.v4.new_code_cell("import time\ntime.sleep(60)"),
+    ])
+    notebook.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    path = tmp_path / "slow.ipynb"
+    nbformat.write(notebook, path)
+    with pytest.raises(PrefstudyError) as raised:
+        execute_stage(path, tmp_path / "out.ipynb", SMOKE, 3)
+    message = str(raised.value)
+    assert message.startswith("slow.ipynb: a cell ran longer than the cell timeout (3 s: ") and "\n" not in message
+    assert "rerun with a larger --cell-timeout" in message and str(tmp_path / "out.ipynb") in message
+
+
+def test_only_the_training_notebooks_cells_run_without_a_time_limit_by_default(chain):
+    """A Table I model trains for hours in one cell: stage 05's cells have no limit unless
+    ``--cell-timeout`` gives one; every other stage's have 1800 s."""
+    from prefstudy.chain.pending import stale_variants
+    from prefstudy.chain.stages import STAGE_BY_ID
+
+    config = load_config(SMOKE)
+
+    def timeouts(stage_id, given):
+        return {args[3] for _, _, args in stale_variants(config, STAGE_BY_ID[stage_id], SMOKE, chain / "runs/smoke", True, given)}
+
+    assert timeouts("05_train_model", None) == {"none"} and timeouts("02_trajectory_pool", None) == {"1800"}
+    assert timeouts("05_train_model", 60) == {"60"} == timeouts("06_results_table", 60)
+    assert run_chain(chain, "--to", "01", "--force", "--cell-timeout", "600").returncode == 0  # the option still reaches the child
+
+
 def test_the_runner_says_from_which_step_a_training_resumed(tmp_path):
     """train_one prints "resumed at step N"; the runner's progress line says "resumed from step N"
     (read from the executed notebook's outputs or the child's log; the chain's own case is

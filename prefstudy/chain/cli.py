@@ -32,13 +32,14 @@ def _parser() -> argparse.ArgumentParser:
         parser_.add_argument("--publish", action="store_true", help="copy the executed notebooks back to notebooks/")
         parser_.add_argument("--runs-dir", type=Path, default=RUNS_ROOT,
                              help="where executed notebooks go (default: runs/ at the project root)")
-        parser_.add_argument("--cell-timeout", type=int, default=1800, help="seconds a notebook cell may run")
+        parser_.add_argument("--cell-timeout", type=int, help="seconds a notebook cell may run (default: 1800, "
+                             "and no limit for the training notebook's, which its patience and max_epochs end)")
     sweep.add_argument("--address", help="join this Ray cluster (e.g. HEAD:6379) instead of starting Ray on this machine")
     execute = sub.add_parser("execute", help="(internal) execute one notebook; the runner's child process")
     execute.add_argument("notebook", type=Path)
     execute.add_argument("output", type=Path)
     execute.add_argument("config", type=Path)
-    execute.add_argument("timeout", type=int)
+    execute.add_argument("timeout", type=lambda text: None if text == "none" else int(text))
     execute.add_argument("model", nargs="?")
     sessions = sub.add_parser("sessions", help="a study with people: its page and its saved sessions")
     sessions.add_argument("action", choices=["export", "page", "serve", "assumed-beta"],

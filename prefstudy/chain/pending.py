@@ -38,9 +38,11 @@ def has_work(config, spec, runs_dir: Path, force: bool) -> bool:
     return force or not all(up_to_date(config, spec, runs_dir, v) for v in variant_names(config, spec))
 
 
-def stale_variants(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int) -> list[tuple]:
+def stale_variants(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int | None) -> list[tuple]:
     """(label, variant, ``execute`` arguments) of each variant of a stage to run, after
-    checking that its upstream is intact; fresh ones are reported as skipped."""
+    checking that its upstream is intact; fresh ones are reported as skipped. A cell may run
+    ``cell_timeout_s`` seconds (None: the stage's own limit, ``spec.cell_timeout_s``)."""
+    timeout = spec.cell_timeout_s if cell_timeout_s is None else cell_timeout_s
     todo = []
     for variant in variant_names(config, spec):
         label = spec.name if variant is None else f"{spec.name} {variant}"
@@ -48,7 +50,7 @@ def stale_variants(config, spec, config_path: Path, runs_dir: Path, force: bool,
         if not force and up_to_date(config, spec, runs_dir, variant):
             print(f"[{spec.number}] {label}: up to date, skipped", flush=True)
             continue
-        args = [str(NOTEBOOKS / spec.notebook), str(output), str(config_path), str(cell_timeout_s)]
+        args = [str(NOTEBOOKS / spec.notebook), str(output), str(config_path), "none" if timeout is None else str(timeout)]
         todo.append((label, variant, args + ([variant] if variant else [])))
     problem = upstream_problem(config, spec) if todo else None
     if problem is not None:

@@ -51,10 +51,11 @@ def _select(start: str | None, stop: str | None) -> list:
 REPORT_NOTEBOOK = "10_against_the_paper.ipynb"
 
 
-def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_s: int, extra: dict | None = None) -> None:
-    """Run one notebook with papermill (cwd: the project root)."""
+def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_s: int | None, extra: dict | None = None) -> None:
+    """Run one notebook with papermill (cwd: the project root); a cell may run ``cell_timeout_s``
+    seconds (None: no limit)."""
     import papermill
-    from nbclient.exceptions import DeadKernelError
+    from nbclient.exceptions import CellTimeoutError, DeadKernelError
     from papermill.exceptions import PapermillExecutionError
 
     output.parent.mkdir(parents=True, exist_ok=True)
@@ -69,6 +70,12 @@ def execute_stage(notebook: Path, output: Path, config_path: Path, cell_timeout_
         except PapermillExecutionError as error:
             raise PrefstudyError(
                 f"{notebook.name} failed in cell {error.exec_count}: {error.ename}: {error.evalue} (executed copy: {output})"
+            ) from None
+        except CellTimeoutError as error:
+            raise PrefstudyError(
+                f"{notebook.name}: a cell ran longer than the cell timeout ({cell_timeout_s} s: "
+                f"{str(error).splitlines()[0]}); what it saved is kept (a training resumes from its checkpoint): "
+                f"rerun with a larger --cell-timeout (executed copy: {output})"
             ) from None
         except DeadKernelError:  # before RuntimeError, its base: the kernel started and then died
             raise PrefstudyError(
@@ -160,7 +167,7 @@ def refuse_unsupported_precision(config, config_path: Path) -> None:
         raise PrefstudyError(f"{config_path}: {error}") from None
 
 
-def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int, done: list[str]) -> None:
+def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int | None, done: list[str]) -> None:
     """Run the stale variants of one stage, ``training.parallel`` at a time for models."""
     todo = stale_variants(config, spec, config_path, runs_dir, force, cell_timeout_s)
     workers = config.training.parallel if spec.variants else 1
@@ -199,7 +206,7 @@ def _run_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cel
 
 
 def run_chain(config_path: Path, start: str | None, stop: str | None, force: bool, publish_after: bool,
-              runs_root: Path, cell_timeout_s: int, run_models=None) -> None:
+              runs_root: Path, cell_timeout_s: int | None, run_models=None) -> None:
     """Run a range of the chain; ``run_models`` (same signature as ``_run_stage``) runs the
     stage with one notebook per model instead (the Ray sweep)."""
     config = load_config(config_path)

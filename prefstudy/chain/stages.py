@@ -44,6 +44,10 @@ class StageSpec:
     # notebook parameters naming companion configs whose results the stage shows (the other
     # readings of the split, the seed studies, the robustness study): their 04 and 05 content enters its identity
     companions: tuple[str, ...] = ()
+    # seconds one cell may run when the command line gives none; None: no limit (a training
+    # notebook's cell trains as long as its study needs, bounded by patience and max_epochs:
+    # hours for a Table I model on a CPU)
+    cell_timeout_s: int | None = 1800
 
     @property
     def id(self) -> str:
@@ -59,7 +63,8 @@ STAGES: tuple[StageSpec, ...] = (
     StageSpec("02", "trajectory_pool", ("planner",), ("01_pddl_domain",)),
     StageSpec("03", "simulated_users", ("seed", "users", "dataset"), ("01_pddl_domain", "02_trajectory_pool")),
     StageSpec("04", "targets_and_baselines", ("seed", "users"), ("03_simulated_users",)),
-    StageSpec("05", "train_model", ("seed", "users", "training"), ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines"), variants=True),
+    StageSpec("05", "train_model", ("seed", "users", "training"), ("02_trajectory_pool", "03_simulated_users", "04_targets_and_baselines"), variants=True,
+              cell_timeout_s=None),
     StageSpec("06", "results_table", ("seed",), ("04_targets_and_baselines", "05_train_model"), external=("sessions",),
               companions=("ablation_config", "leaky_config", "robustness_config", "seed_configs")),
     StageSpec("07", "active_queries", ("seed", "users", "active"), ("02_trajectory_pool", "03_simulated_users", "05_train_model"),

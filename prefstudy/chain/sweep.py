@@ -100,7 +100,7 @@ def connect(config, address: str | None) -> str:
     return where
 
 
-def ray_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int, done: list[str],
+def ray_stage(config, spec, config_path: Path, runs_dir: Path, force: bool, cell_timeout_s: int | None, done: list[str],
               address: str | None = None) -> None:
     """Run the stale models of stage 05 as Ray tasks (in place of the runner's ``_run_stage``).
 
