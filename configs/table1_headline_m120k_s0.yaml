@@ -9,8 +9,7 @@
 # Batch 256 and lr 0.001 stand after the paper's grid search (Sec. IV-C) on validation loss, run once on
 # distribution_none of table1_pairs_m120k_s0 at batch {256, 1024, 4096} x lr {0.0003, 0.001, 0.003}
 # (figures/table1_pairs_m120k_s0/grid_distribution_none.csv): 0.734 at 256 / 0.001, the lowest of the
-# 8 points in (256 / 0.003 still training);
-# 1024 / 0.001 is cheaper per epoch but worse (0.735), so the smaller batch stays.
+# 9 points; 1024 / 0.001 is cheaper per epoch but worse (0.735), so the smaller batch stays.
 seed: 0
 episodes:
   count: 4
