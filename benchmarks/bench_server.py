@@ -8,7 +8,7 @@ each on their own computer?
 Needs the run's artifacts (stages 01–03 of the config). For each N and condition, a fresh page
 server as ``make session`` starts it (:mod:`prefstudy.session.serving`: the episode's storyboards
 drawn ahead, one model process, Voilà with a pool of kernels started ahead: ``--pool``, 0 for
-N), pinned to core ``--server-cpu``; its kernels write their own timings
+N), pinned to the cores ``--server-cpu`` names (one by default); its kernels write their own timings
 (:mod:`prefstudy.session.kernel_timing`). N protocol-level participants (tests/voila_client.py:
 the page's websocket messages, no browser) in this process, pinned to ``--client-cpu``, arrive
 once the pool is ready, at once or evenly over ``--arrivals`` seconds; each fetches the page and the static files a browser fetches
@@ -126,13 +126,17 @@ def percentiles(values: list[float]) -> tuple[float, float, int]:
     return (float(np.median(finite)), float(np.percentile(finite, 95)), len(finite)) if finite else (float("nan"),) * 2 + (0,)
 
 
+def server_cpus(args) -> set[int]:
+    return {int(core) for core in args.server_cpu.split(",")}
+
+
 def one_round(args, notebook: Path, n: int, condition: str, assets: tuple[str, ...]) -> dict:
     """N participants on a fresh page server, under ``condition``: the figures of :func:`report`."""
     timing = Path(tempfile.mkdtemp(prefix="bench-server-timing-"))
     env = {**os.environ, **timing_environment(timing)}
     pool = args.pool or n
     port = free_port()
-    os.sched_setaffinity(0, {args.server_cpu})  # Voilà, the model process and every kernel inherit it
+    os.sched_setaffinity(0, server_cpus(args))  # Voilà, the model process and every kernel inherit it
     log = open(timing / "voila.log", "wb")  # Voilà's own lines, told when a visit met a problem
     try:
         block = page_server(notebook, port, pool, env=env, cwd=ROOT, refill_s=args.refill, output=log)
@@ -148,7 +152,7 @@ def one_round(args, notebook: Path, n: int, condition: str, assets: tuple[str, .
         url = f"http://127.0.0.1:{port}/?config={args.config}"
         participants = [ProtocolParticipant(url, np.random.default_rng(rng.integers(2**32)), reading, assets) for _ in range(n)]
         client_before = time.process_time()
-        with hog_on(args.server_cpu) if condition == "hog" else contextlib.nullcontext():
+        with hog_on(min(server_cpus(args))) if condition == "hog" else contextlib.nullcontext():
             start_cpu, load = cpu_seconds(server_processes(server.pids())), os.getloadavg()
             visits = asyncio.run(run_protocol_participants(participants, args.arrivals / max(n - 1, 1)))
             procs = server_processes(server.pids())
@@ -227,7 +231,7 @@ def main() -> None:
     parser.add_argument("--arrivals", type=float, default=0.0, help="seconds over which the participants arrive (0: at once)")
     parser.add_argument("--pool", type=int, default=0, help="kernels Voilà pre-starts; 0: as many as participants")
     parser.add_argument("--refill", type=float, default=600.0, help="seconds before a taken pre-started kernel is replaced")
-    parser.add_argument("--server-cpu", type=int, default=1)
+    parser.add_argument("--server-cpu", default="1", help="the server's cores: one, or a comma list (0,1: both; the hog takes the first)")
     parser.add_argument("--client-cpu", type=int, default=0)
     parser.add_argument("--assets", choices=["browser", "none"], default="browser")
     parser.add_argument("--config", default="configs/default.yaml")
