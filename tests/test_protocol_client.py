@@ -61,3 +61,25 @@ def test_a_protocol_participant_completes_a_session_and_the_kernel_times_every_s
     assert [(s.step, s.query) for s in timed.screens] == states[1:]  # every click joined to the screen it led to
     assert sum(s.answer for s in timed.screens) == record.queries_total
     assert all(0 <= s.kernel_s < 60 and s.handled - 60 < s.sent <= s.handled for s in timed.screens)
+
+
+def test_a_pre_started_kernel_slow_to_start_still_serves_its_visitor(smoke_page_data, tmp_path):
+    """Kernels pre-started together on a busy core answer late: with 50 started at once on one
+    core, one took longer than the 60 s Voilà's executor waits by default, and Voilà handed it to a
+    visitor as a page that never loads ("Running …", no kernel id). ``VoilaExecutor.startup_timeout``
+    in voila.json lets such a kernel finish starting; here the pool's one kernel is held 70 s
+    before it starts (tests/hooks/sitecustomize.py), and its visitor still completes a session."""
+    from prefstudy.session.page import write_participant_notebook
+    from prefstudy.session.serving import page_server
+    from tests.optimizer_steps import HOOKS
+    from tests.test_browser import free_port
+    from tests.voila_client import ProtocolParticipant, run_protocol_participants
+
+    served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", tmp_path / "09_query_session.ipynb")
+    env = {**os.environ, "PREFSTUDY_DATA": str(smoke_page_data), "PREFSTUDY_TEST_KERNEL_START_SLEEP_S": "70",
+           "PYTHONPATH": os.pathsep.join(p for p in (str(HOOKS), os.environ.get("PYTHONPATH", "")) if p)}
+    port, log = free_port(), tmp_path / "voila.log"
+    with open(log, "wb") as output, page_server(served, port, 1, env=env, cwd=ROOT, refill_s=600, output=output):
+        url = f"http://127.0.0.1:{port}/?config=configs/smoke.yaml"
+        (visit,) = asyncio.run(run_protocol_participants([ProtocolParticipant(url, np.random.default_rng(4), 0.5)]))
+    assert visit.problems == [] and visit.finished and visit.session, log.read_text(errors="replace")[-4000:]

@@ -3,7 +3,10 @@
 when the process imports torch's optimisers, an optimiser-step hook writes the step count that
 the process's first optimiser step reached to ``<folder>/<pid>.txt``. A run resumed from a
 checkpoint at step N writes N + 1 (its optimiser's state came back); a run that only says it
-resumed writes 1. The hook is installed only on that import: other processes never load torch."""
+resumed writes 1. The hook is installed only on that import: other processes never load torch.
+
+``PREFSTUDY_TEST_KERNEL_START_SLEEP_S``: every IPython kernel started with it sleeps that long
+before it starts (a kernel slow to start, as one of many started together on a busy core is)."""
 
 import importlib.abc
 import importlib.machinery
@@ -47,3 +50,16 @@ class _HookOnImport(importlib.abc.MetaPathFinder):
 
 if FOLDER or STEP_SLEEP_S:
     sys.meta_path.insert(0, _HookOnImport())
+
+
+def _is_kernel() -> bool:
+    try:
+        with open("/proc/self/cmdline", "rb") as cmdline:  # sys.argv is not set yet when site runs
+            return b"ipykernel_launcher" in cmdline.read()
+    except OSError:
+        return False
+
+
+KERNEL_START_SLEEP_S = float(os.environ.get("PREFSTUDY_TEST_KERNEL_START_SLEEP_S", "0"))
+if KERNEL_START_SLEEP_S and _is_kernel():
+    time.sleep(KERNEL_START_SLEEP_S)
