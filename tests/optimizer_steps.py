@@ -14,6 +14,7 @@ from torch.optim.optimizer import register_optimizer_step_post_hook
 HOOKS = Path(__file__).resolve().parent / "hooks"  # its sitecustomize.py hooks every process started with it
 FOLDER_ENV = "PREFSTUDY_TEST_FIRST_STEPS"
 STEP_SLEEP_ENV = "PREFSTUDY_TEST_STEP_SLEEP_S"
+KERNEL_START_SLEEP_ENV = "PREFSTUDY_TEST_KERNEL_START_SLEEP_S"
 
 
 @contextlib.contextmanager
@@ -32,19 +33,30 @@ def optimizer_steps() -> Iterator[list[int]]:
         handle.remove()
 
 
+def hooked_env(env: dict, **variables: str) -> dict:
+    """``env`` with tests/hooks first on ``PYTHONPATH`` (its sitecustomize.py runs in every Python
+    process started with it) and ``variables``, which tell the hooks what to do."""
+    path = os.pathsep.join(p for p in (str(HOOKS), env.get("PYTHONPATH", "")) if p)
+    return {**env, "PYTHONPATH": path, **variables}
+
+
 def first_steps_env(env: dict, folder: Path) -> dict:
     """``env`` for a subprocess whose every Python process records its first optimiser step's
     count in ``folder`` (read with :func:`first_steps_in`)."""
     folder.mkdir(parents=True, exist_ok=True)
-    path = os.pathsep.join(p for p in (str(HOOKS), env.get("PYTHONPATH", "")) if p)
-    return {**env, "PYTHONPATH": path, FOLDER_ENV: str(folder)}
+    return hooked_env(env, **{FOLDER_ENV: str(folder)})
 
 
 def slowed_env(env: dict, seconds: float) -> dict:
     """``env`` for a subprocess whose every Python process sleeps ``seconds`` after each optimiser
     step (a kill meant to land mid-training then does, however idle the machine)."""
-    path = os.pathsep.join(p for p in (str(HOOKS), env.get("PYTHONPATH", "")) if p)
-    return {**env, "PYTHONPATH": path, STEP_SLEEP_ENV: str(seconds)}
+    return hooked_env(env, **{STEP_SLEEP_ENV: str(seconds)})
+
+
+def slow_kernel_start_env(env: dict, seconds: float) -> dict:
+    """``env`` for a server whose every IPython kernel sleeps ``seconds`` before it starts (one
+    kernel among many started together on a busy core)."""
+    return hooked_env(env, **{KERNEL_START_SLEEP_ENV: str(seconds)})
 
 
 def first_steps_in(folder: Path) -> list[int]:

@@ -499,21 +499,23 @@ def test_ctrl_c_stops_the_run_and_a_rerun_resumes_to_the_same_bytes(chain):
     assert (model / "evaluation.csv").read_bytes() == want
 
 
-def test_a_kernel_death_is_named_as_such(tmp_path):
-    """A kernel killed mid-run (as the OOM killer does) is "the kernel died", not "did not start"."""
+def stage_like_notebook(path, *cells: str):
+    """A notebook at ``path`` with a stage's ``config`` parameters cell, then ``cells``."""
     import nbformat
 
+    notebook = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("config = ''", metadata={"tags": ["parameters"]}),
+                                               *(nbformat.v4.new_code_cell(source) for source in cells)])
+    notebook.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nbformat.write(notebook, path)
+    return path
+
+
+def test_a_kernel_death_is_named_as_such(tmp_path):
+    """A kernel killed mid-run (as the OOM killer does) is "the kernel died", not "did not start"."""
     from prefstudy.chain.runner import execute_stage
     from prefstudy.core.errors import PrefstudyError
 
-    notebook = nbformat.v4.new_notebook(cells=[
-        nbformat.v4.new_code_cell("config = ''", metadata={"tags": ["parameters"]}),
-        nbformat.v4.new_code_cell("print('started')"),
-        nbformat.v4.new_code_cell("import os, signal\nos.kill(os.getpid(), signal.SIGKILL)"),
-    ])
-    notebook.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    path = tmp_path / "dies.ipynb"
-    nbformat.write(notebook, path)
+    path = stage_like_notebook(tmp_path / "dies.ipynb", "print('started')", "import os, signal\nos.kill(os.getpid(), signal.SIGKILL)")
     with pytest.raises(PrefstudyError) as raised:
         execute_stage(path, tmp_path / "out.ipynb", SMOKE, 120)
     assert str(raised.value).startswith("dies.ipynb: the kernel died while the notebook ran (killed by a signal")
@@ -523,18 +525,10 @@ def test_a_kernel_death_is_named_as_such(tmp_path):
 def test_a_cell_past_the_cell_timeout_is_named_with_the_fix(tmp_path):
     """A cell that outruns ``--cell-timeout`` is one line naming the timeout and the option that
     lifts it, not nbclient's traceback (whose last line is a row of dashes)."""
-    import nbformat
-
     from prefstudy.chain.runner import execute_stage
     from prefstudy.core.errors import PrefstudyError
 
-    notebook = nbformat.v4.new_notebook(cells=[
-        nbformat.v4.new_code_cell("config = ''", metadata={"tags": ["parameters"]}),
-        nbformat.v4.new_code_cell("import time\ntime.sleep(60)"),
-    ])
-    notebook.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    path = tmp_path / "slow.ipynb"
-    nbformat.write(notebook, path)
+    path = stage_like_notebook(tmp_path / "slow.ipynb", "import time\ntime.sleep(60)")
     with pytest.raises(PrefstudyError) as raised:
         execute_stage(path, tmp_path / "out.ipynb", SMOKE, 3)
     message = str(raised.value)

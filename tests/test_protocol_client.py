@@ -71,13 +71,12 @@ def test_a_pre_started_kernel_slow_to_start_still_serves_its_visitor(smoke_page_
     before it starts (tests/hooks/sitecustomize.py), and its visitor still completes a session."""
     from prefstudy.session.page import write_participant_notebook
     from prefstudy.session.serving import page_server
-    from tests.optimizer_steps import HOOKS
+    from tests.optimizer_steps import slow_kernel_start_env
     from tests.test_browser import free_port
     from tests.voila_client import ProtocolParticipant, run_protocol_participants
 
     served = write_participant_notebook(ROOT / "notebooks/09_query_session.ipynb", tmp_path / "09_query_session.ipynb")
-    env = {**os.environ, "PREFSTUDY_DATA": str(smoke_page_data), "PREFSTUDY_TEST_KERNEL_START_SLEEP_S": "70",
-           "PYTHONPATH": os.pathsep.join(p for p in (str(HOOKS), os.environ.get("PYTHONPATH", "")) if p)}
+    env = slow_kernel_start_env({**os.environ, "PREFSTUDY_DATA": str(smoke_page_data)}, 70)
     port, log = free_port(), tmp_path / "voila.log"
     with open(log, "wb") as output, page_server(served, port, 1, env=env, cwd=ROOT, refill_s=600, output=output):
         url = f"http://127.0.0.1:{port}/?config=configs/smoke.yaml"
